@@ -1,0 +1,38 @@
+"""Fuzzy inference core: fuzzylite-exact, differentiable and vmappable.
+
+Load an engine from fuzzylite's FLL, evaluate it in batches, sweep its parameters with
+``jax.vmap`` and tune them with ``jax.grad``::
+
+    from ds_jax import fuzzy
+    eng = fuzzy.load_fll("SimpleDimmer.fll")
+    y = fuzzy.evaluate(eng, [[0.3], [0.6]])          # (2, n_outputs) numpy
+    f = fuzzy.make_inference(eng)                    # f(params, x) -> y, one sample
+    ys = jax.vmap(f, in_axes=(None, 0))(eng.params, xs)
+
+See docs/fuzzy.md for the semantics and the fuzzylite references reproduced.
+"""
+
+from ._api import (
+    Engine,
+    evaluate,
+    init_state,
+    load_fll,
+    make_inference,
+    make_step,
+    read_fld,
+    write_fll,
+)
+from ._engine import DEFUZZIFIERS, State
+from ._errors import FllError
+from ._expr import Expression, parse_expression
+from ._norms import HEDGES, SNORMS, TNORMS
+from ._ops import MACHEPS
+from ._structure import EngineParams, OutputParams, Structure, VariableParams, cast_params
+from ._terms import KINDS, center, membership
+
+__all__ = [
+    "DEFUZZIFIERS", "Engine", "EngineParams", "Expression", "FllError", "HEDGES", "KINDS",
+    "MACHEPS", "OutputParams", "SNORMS", "State", "Structure", "TNORMS", "VariableParams",
+    "cast_params", "center", "evaluate", "init_state", "load_fll", "make_inference",
+    "make_step", "membership", "parse_expression", "read_fld", "write_fll",
+]

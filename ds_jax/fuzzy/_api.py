@@ -1,0 +1,313 @@
+"""Public entry points: ``Engine``, ``load_fll``, ``evaluate``, ``make_inference``."""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from collections.abc import Mapping
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import _engine, _fll
+from ._structure import EngineParams, Structure, cast_params
+
+
+def _default_dtype():
+    return jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Engine:
+    """A fuzzy inference system: static ``structure`` plus default numeric ``params``.
+
+    ``params`` is a pytree (``EngineParams``) of term parameter vectors, variable ranges,
+    output defaults and rule weights; pass a modified or batched copy to
+    :func:`evaluate` / the function of :func:`make_inference` to sweep or differentiate.
+    """
+
+    structure: Structure
+    params: EngineParams
+
+    @property
+    def name(self) -> str:
+        return self.structure.name
+
+    @property
+    def input_names(self) -> tuple[str, ...]:
+        return tuple(v.name for v in self.structure.inputs)
+
+    @property
+    def output_names(self) -> tuple[str, ...]:
+        return tuple(v.name for v in self.structure.outputs)
+
+    @property
+    def n_rules(self) -> int:
+        return sum(len(b.rules) for b in self.structure.blocks)
+
+    def input_index(self, name: str) -> int:
+        """Index of input ``name``; ValueError listing the inputs otherwise."""
+        if name not in self.input_names:
+            raise ValueError(f"unknown input {name!r}; inputs are {list(self.input_names)}")
+        return self.input_names.index(name)
+
+    def output_index(self, name: str) -> int:
+        """Index of output ``name``; ValueError listing the outputs otherwise."""
+        if name not in self.output_names:
+            raise ValueError(f"unknown output {name!r}; outputs are {list(self.output_names)}")
+        return self.output_names.index(name)
+
+    def replace(self, **changes) -> Engine:
+        """A copy with ``structure`` and/or ``params`` replaced."""
+        return dataclasses.replace(self, **changes)
+
+    def with_defuzzifier(self, name: str, resolution: int | None = None,
+                         outputs=None) -> Engine:
+        """A copy whose outputs (all, or those named) use defuzzifier ``name``.
+
+        ``ExactCentroid`` (resolution-free, piecewise-linear terms, Minimum or
+        AlgebraicProduct implication, Maximum aggregation) and ``CenterAverage`` (Wang's
+        centre average of the implied sets' heights) are ds_jax extensions.
+        """
+        if name not in _engine.DEFUZZIFIERS:
+            raise ValueError(f"unknown defuzzifier {name!r}; expected one of "
+                             f"{list(_engine.DEFUZZIFIERS)}")
+        if resolution is not None and (not isinstance(resolution, int) or not
+                                       1 <= resolution <= _fll.MAX_RESOLUTION):
+            raise ValueError(f"resolution must be an int in [1, {_fll.MAX_RESOLUTION}], "
+                             f"got {resolution!r}")
+        names = self.output_names if outputs is None else tuple(outputs)
+        for n in names:
+            self.output_index(n)
+        new = []
+        for v in self.structure.outputs:
+            if v.name in names:
+                if name == "ExactCentroid":
+                    imps = [b.implication or "Minimum" for b in self.structure.blocks
+                            if any(c.var == self.output_index(v.name) for r in b.rules
+                                   for c in r.consequents)]
+                    why = _engine.exact_centroid_supported(v, imps)
+                    if why:
+                        raise ValueError(f"ExactCentroid cannot defuzzify output {v.name!r}: "
+                                         f"{why}")
+                v = dataclasses.replace(v, defuzzifier=name,
+                                        resolution=resolution or v.resolution)
+            new.append(v)
+        return self.replace(structure=dataclasses.replace(self.structure, outputs=tuple(new)))
+
+    def with_operators(self, *, conjunction=None, disjunction=None, implication=None,
+                       aggregation=None) -> Engine:
+        """A copy with the named operators replaced in every rule block / output."""
+        from ._norms import snorm, tnorm
+
+        for n in (conjunction, implication):
+            if n is not None:
+                tnorm(n)
+        for n in (disjunction, aggregation):
+            if n is not None:
+                snorm(n)
+        S = self.structure
+        blocks = tuple(dataclasses.replace(
+            b, conjunction=conjunction or b.conjunction, disjunction=disjunction or
+            b.disjunction, implication=implication or b.implication) for b in S.blocks)
+        outs = tuple(dataclasses.replace(v, aggregation=aggregation or v.aggregation)
+                     for v in S.outputs)
+        return self.replace(structure=dataclasses.replace(S, blocks=blocks, outputs=outs))
+
+    def to_fll(self, params: EngineParams | None = None) -> str:
+        """FLL text (fuzzylite 6 dialect); see :func:`write_fll`."""
+        return write_fll(self, params)
+
+    @property
+    def sequential(self) -> bool:
+        """True when an output locks its previous value, so rows form a sequence."""
+        return any(v.lock_previous for v in self.structure.outputs)
+
+
+def load_fll(path_or_text, default_resolution: int = 100) -> Engine:
+    """Loads a fuzzylite engine from an ``.fll`` path or FLL text.
+
+    Both dialects are read: fuzzylite 5.x (``activation:`` T-norm, ``accumulation:``) and
+    6.x+ (``implication:``, ``aggregation:``, ``activation: General``), detected from the
+    text. Function formulas are parsed by ds_jax's own expression parser (never eval).
+
+    Args:
+        path_or_text: a path, or FLL text (anything with a newline or starting with
+            ``Engine:``).
+        default_resolution: resolution of integral defuzzifiers whose line gives none
+            (fuzzylite 5: 200, 6: 100, 7 and pyfuzzylite 8: 1000).
+
+    Returns:
+        An :class:`Engine`.
+
+    Raises:
+        FllError: syntax error, naming the line and token.
+        FileNotFoundError: the path does not exist.
+
+    Example:
+        >>> eng = load_fll('''Engine: e
+        ... InputVariable: x
+        ...   range: 0 1
+        ...   term: low Triangle 0 0 1
+        ...   term: high Triangle 0 1 1
+        ... OutputVariable: y
+        ...   range: 0 1
+        ...   aggregation: Maximum
+        ...   defuzzifier: Centroid 100
+        ...   term: low Triangle 0 0 1
+        ...   term: high Triangle 0 1 1
+        ... RuleBlock:
+        ...   implication: Minimum
+        ...   rule: if x is low then y is low
+        ...   rule: if x is high then y is high''')
+        >>> eng.input_names, eng.output_names
+        (('x',), ('y',))
+    """
+    structure, params = _fll.parse_fll(path_or_text, default_resolution)
+    return Engine(structure, params)
+
+
+def write_fll(engine: Engine, params: EngineParams | None = None, dialect: int | None = None,
+              path=None) -> str:
+    """FLL text of ``engine`` (with ``params`` if given) at full precision; also written
+    to ``path`` if given. ``load_fll(write_fll(e))`` reproduces ``e``."""
+    _check_engine(engine)
+    text = _fll.format_fll(engine.structure, params if params is not None else engine.params,
+                           dialect)
+    if path is not None:
+        with open(path, "w", encoding="utf-8") as fh:
+            fh.write(text)
+    return text
+
+
+read_fld = _fll.read_fld
+
+
+def _check_engine(engine):
+    if not isinstance(engine, Engine):
+        raise TypeError(f"engine must be a ds_jax.fuzzy.Engine (from load_fll), got "
+                        f"{type(engine).__name__}")
+
+
+def make_step(engine: Engine):
+    """The jitted stateful step ``step(params, state, x) -> (state, y)`` for one sample.
+
+    ``state`` starts as :func:`init_state`; it carries the previous outputs used by
+    ``lock-previous``. ``x`` is (n_inputs,), ``y`` (n_outputs,).
+    """
+    _check_engine(engine)
+    return jax.jit(functools.partial(_engine.step, engine.structure))
+
+
+def init_state(engine: Engine, dtype=None):
+    """State of a freshly loaded engine (all previous outputs NaN)."""
+    _check_engine(engine)
+    return _engine.init_state(engine.structure, dtype or _default_dtype())
+
+
+@functools.lru_cache(maxsize=256)
+def _single(structure: Structure):
+    def f(params, x):
+        x = jnp.asarray(x)
+        state = _engine.init_state(structure, x.dtype)
+        return _engine.step(structure, params, state, x)[1]
+
+    return jax.jit(f)
+
+
+def make_inference(engine: Engine):
+    """The jitted single-sample function ``f(params, x) -> y`` of a fresh engine.
+
+    ``x``: (n_inputs,) in the order of ``engine.input_names``; ``y``: (n_outputs,).
+    Pure and stateless (``lock-previous`` has no previous value), so it composes with
+    ``jax.vmap`` (batches, parameter sweeps) and ``jax.grad``.
+
+    Example:
+        >>> import jax
+        >>> f = make_inference(eng)                                    # doctest: +SKIP
+        >>> batched = jax.jit(jax.vmap(f, in_axes=(None, 0)))          # doctest: +SKIP
+    """
+    _check_engine(engine)
+    return _single(engine.structure)
+
+
+@functools.lru_cache(maxsize=256)
+def _batched(structure: Structure, sequential: bool):
+    if sequential:
+        def run(params, xs):
+            state = _engine.init_state(structure, xs.dtype)
+            _, ys = jax.lax.scan(functools.partial(_engine.step, structure, params), state, xs)
+            return ys
+    else:
+        one = _single(structure)
+
+        def run(params, xs):
+            return jax.vmap(one, in_axes=(None, 0))(params, xs)
+    return jax.jit(run)
+
+
+def _as_matrix(engine: Engine, inputs) -> np.ndarray:
+    names = engine.input_names
+    if isinstance(inputs, Mapping):
+        unknown = [k for k in inputs if k not in names]
+        if unknown:
+            raise ValueError(f"unknown input name(s) {unknown}; inputs are {list(names)}")
+        missing = [n for n in names if n not in inputs]
+        if missing:
+            raise ValueError(f"missing input(s) {missing}; inputs are {list(names)}")
+        cols = [np.asarray(inputs[n], dtype=np.float64).reshape(-1) for n in names]
+        if len({c.shape[0] for c in cols}) > 1:
+            raise ValueError("all input columns must have the same length, got "
+                             f"{ {n: c.shape[0] for n, c in zip(names, cols)} }")
+        return np.stack(cols, axis=1)
+    try:
+        arr = np.asarray(inputs, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise TypeError(f"inputs must be a numeric array of shape (N, {len(names)}) or a "
+                        f"mapping name -> values, got {type(inputs).__name__}") from None
+    if arr.ndim == 1 and len(names) == 1:
+        arr = arr[:, None]
+    if arr.ndim != 2 or arr.shape[1] != len(names):
+        raise ValueError(f"inputs must have shape (N, {len(names)}) for inputs {list(names)}, "
+                         f"got shape {arr.shape}")
+    return arr
+
+
+def evaluate(engine: Engine, inputs, params: EngineParams | None = None, *,
+             nan_policy: str = "raise", dtype=None) -> np.ndarray:
+    """Evaluates an engine on a batch of inputs.
+
+    Rows are independent and evaluated in one vectorised call, unless an output locks
+    its previous value: then rows form a sequence (the ``.fld`` convention) and are
+    evaluated in order with ``lax.scan``.
+
+    Args:
+        engine: from :func:`load_fll`.
+        inputs: (N, n_inputs) array in the order of ``engine.input_names``, or a mapping
+            name -> (N,) values.
+        params: parameters to use instead of ``engine.params`` (same structure).
+        nan_policy: ``"raise"`` (default) refuses NaN inputs; ``"propagate"`` follows
+            fuzzylite, whose terms give NaN for NaN, so no rule fires and the output is
+            its default (or previous value under lock-previous).
+        dtype: computation dtype; default float64 when ``jax_enable_x64`` is on, else
+            float32.
+
+    Returns:
+        (N, n_outputs) numpy array.
+    """
+    _check_engine(engine)
+    if nan_policy not in ("raise", "propagate"):
+        raise ValueError(f"nan_policy must be 'raise' or 'propagate', got {nan_policy!r}")
+    xs = _as_matrix(engine, inputs)
+    if nan_policy == "raise" and np.isnan(xs).any():
+        rows, cols = np.nonzero(np.isnan(xs))
+        raise ValueError(f"inputs contain NaN (first at row {rows[0]}, input "
+                         f"{engine.input_names[cols[0]]!r}); fuzzylite would return NaN/"
+                         "defaults there: pass nan_policy='propagate' to get that")
+    dtype = dtype or _default_dtype()
+    p = cast_params(params if params is not None else engine.params, dtype)
+    fn = _batched(engine.structure, engine.sequential)
+    if xs.shape[0] == 0:
+        return np.zeros((0, len(engine.output_names)))
+    return np.asarray(fn(p, jnp.asarray(xs, dtype)))

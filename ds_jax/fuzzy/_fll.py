@@ -1,0 +1,592 @@
+"""Reader and writer of the fuzzylite Language (FLL), dialects 5.x and 6.x+.
+
+The reader never evaluates text: numbers go through ``float``, Function formulas through
+the parser of ``_expr``. Errors name the line and the token.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+
+import numpy as np
+
+from . import _terms
+from ._errors import FllError
+from ._expr import parse_expression
+from ._norms import HEDGES, SNORMS, TNORMS
+from ._structure import (
+    Conclusion,
+    EngineParams,
+    InputVariable,
+    Operator,
+    OutputParams,
+    OutputVariable,
+    Proposition,
+    Rule,
+    RuleBlock,
+    Structure,
+    Term,
+    VariableParams,
+)
+
+MAX_VARIABLES = 1_000
+MAX_TERMS = 10_000
+MAX_RULES = 100_000
+MAX_RESOLUTION = 10_000_000
+MAX_TEXT = 50_000_000
+
+_DEFUZZ = ("Centroid", "Bisector", "MeanOfMaximum", "SmallestOfMaximum", "LargestOfMaximum",
+           "WeightedAverage", "WeightedSum", "ExactCentroid", "CenterAverage")
+_WEIGHTED_TYPES = ("TakagiSugeno", "Tsukamoto", "Automatic")
+_ACTIVATIONS = ("General",)
+
+
+def _number(tok: str, line: int) -> float:
+    t = tok.strip()
+    low = t.lower()
+    if low in ("nan", "-nan"):
+        return math.nan
+    if low in ("inf", "+inf", "infinity"):
+        return math.inf
+    if low in ("-inf", "-infinity"):
+        return -math.inf
+    try:
+        if not t or any(c not in "0123456789+-.eE" for c in t):
+            raise ValueError
+        return float(t)
+    except ValueError:
+        raise FllError("expected a number", line, tok) from None
+
+
+def _bool(tok: str, line: int) -> bool:
+    if tok == "true":
+        return True
+    if tok == "false":
+        return False
+    raise FllError("expected true or false", line, tok)
+
+
+def _text_of(path_or_text) -> str:
+    """FLL text from a path (str/PathLike without newlines) or the text itself."""
+    if isinstance(path_or_text, os.PathLike) or (
+            isinstance(path_or_text, str) and "\n" not in path_or_text
+            and not path_or_text.lstrip().startswith("Engine:")):
+        path = os.fspath(path_or_text)
+        if not os.path.isfile(path):
+            raise FileNotFoundError(f"FLL file not found: {path!r} (pass FLL text or a path)")
+        if os.path.getsize(path) > MAX_TEXT:
+            raise ValueError(f"FLL file {path} is larger than {MAX_TEXT} bytes")
+        with open(path, encoding="utf-8", errors="replace") as fh:
+            return fh.read()
+    if not isinstance(path_or_text, str):
+        raise TypeError(f"path_or_text must be a str or os.PathLike, got {type(path_or_text)}")
+    if len(path_or_text) > MAX_TEXT:
+        raise ValueError(f"FLL text is longer than {MAX_TEXT} characters")
+    return path_or_text
+
+
+def detect_dialect(text: str) -> int:
+    """5 for fuzzylite 5.x FLL (``accumulation:``, T-norm ``activation:``), else 6."""
+    keys = set()
+    for raw in text.splitlines():
+        s = raw.split("#", 1)[0].strip()
+        if ":" in s:
+            k, _, v = s.partition(":")
+            keys.add(k.strip())
+            if k.strip() == "activation" and v.strip() in TNORMS:
+                return 5
+    if "implication" in keys or "aggregation" in keys:
+        return 6
+    if "accumulation" in keys:
+        return 5
+    return 6
+
+
+class _Var:
+    def __init__(self, name, line, output):
+        self.name, self.line, self.output = name, line, output
+        self.enabled, self.lock_range, self.lock_previous = True, False, False
+        self.range = [-math.inf, math.inf]
+        self.terms: list = []  # (Term, params)
+        self.aggregation = None
+        self.defuzzifier = None
+        self.resolution = None
+        self.weighted_type = "Automatic"
+        self.default = math.nan
+        self.description = ""
+
+
+class _Block:
+    def __init__(self, name, line):
+        self.name, self.line = name, line
+        self.enabled = True
+        self.conjunction = self.disjunction = self.implication = None
+        self.activation = "General"
+        self.rules: list = []  # (text, line)
+        self.description = ""
+
+
+def _norm_value(tok, table, line, what):
+    if tok in ("", "none"):
+        return None
+    if tok not in table:
+        raise FllError(f"unknown {what}; expected one of {sorted(table)} or none", line, tok)
+    return tok
+
+
+def parse_fll(path_or_text, default_resolution: int = 100):
+    """Parses FLL into ``(Structure, EngineParams)``. See ``load_fll``."""
+    if not isinstance(default_resolution, int) or not 1 <= default_resolution <= MAX_RESOLUTION:
+        raise ValueError(f"default_resolution must be an int in [1, {MAX_RESOLUTION}], "
+                         f"got {default_resolution!r}")
+    text = _text_of(path_or_text)
+    dialect = detect_dialect(text)
+    name, description = "", ""
+    inputs: list[_Var] = []
+    outputs: list[_Var] = []
+    blocks: list[_Block] = []
+    current = None
+    n_rules = 0
+    seen_engine = False
+    for ln, raw in enumerate(text.splitlines(), start=1):
+        s = raw.split("#", 1)[0].strip()
+        if not s:
+            continue
+        if ":" not in s:
+            raise FllError("expected 'key: value'", ln, s.split()[0])
+        key, _, value = s.partition(":")
+        key, value = key.strip(), value.strip()
+        if key == "Engine":
+            name, current, seen_engine = value, None, True
+            continue
+        if key in ("InputVariable", "OutputVariable"):
+            if not value or len(value.split()) != 1:
+                raise FllError(f"{key} needs one name", ln, value or key)
+            if len(inputs) + len(outputs) >= MAX_VARIABLES:
+                raise FllError(f"more than {MAX_VARIABLES} variables are not supported", ln, key)
+            current = _Var(value, ln, key == "OutputVariable")
+            (outputs if current.output else inputs).append(current)
+            continue
+        if key == "RuleBlock":
+            current = _Block(value, ln)
+            blocks.append(current)
+            continue
+        if key == "description":
+            if current is None:
+                description = value
+            else:
+                current.description = value
+            continue
+        if current is None:
+            if not seen_engine and key not in ():
+                raise FllError("expected 'Engine:', 'InputVariable:', 'OutputVariable:' "
+                               "or 'RuleBlock:' first", ln, key)
+            raise FllError("this key belongs to a variable or rule block", ln, key)
+        if isinstance(current, _Var):
+            _var_key(current, key, value, ln, dialect)
+        else:
+            if key == "rule":
+                n_rules += 1
+                if n_rules > MAX_RULES:
+                    raise FllError(f"more than {MAX_RULES} rules are not supported", ln, key)
+                current.rules.append((value, ln))
+            else:
+                _block_key(current, key, value, ln, dialect)
+    if not seen_engine and not (inputs or outputs or blocks):
+        raise FllError("no 'Engine:' found; this is not FLL", 1, text[:20] or "<empty>")
+    return _build(name, description, inputs, outputs, blocks, dialect, default_resolution)
+
+
+def _var_key(v: _Var, key, value, ln, dialect):
+    if key == "enabled":
+        v.enabled = _bool(value, ln)
+    elif key == "range":
+        parts = value.split()
+        if len(parts) != 2:
+            raise FllError("range needs two numbers", ln, value or key)
+        v.range = [_number(parts[0], ln), _number(parts[1], ln)]
+    elif key == "lock-range":
+        v.lock_range = _bool(value, ln)
+    elif key in ("lock-previous", "lock-valid") and v.output:
+        v.lock_previous = _bool(value, ln)
+    elif key == "default" and v.output:
+        v.default = _number(value, ln)
+    elif key in ("aggregation", "accumulation") and v.output:
+        v.aggregation = _norm_value(value, SNORMS, ln, "S-norm")
+    elif key == "defuzzifier" and v.output:
+        parts = value.split()
+        if not parts or parts[0] == "none":
+            v.defuzzifier = None
+            return
+        if parts[0] not in _DEFUZZ:
+            raise FllError(f"unknown defuzzifier; expected one of {list(_DEFUZZ)}", ln, parts[0])
+        v.defuzzifier = parts[0]
+        if len(parts) > 2:
+            raise FllError("too many defuzzifier arguments", ln, parts[2])
+        if len(parts) == 2:
+            if parts[0] in ("WeightedAverage", "WeightedSum"):
+                if parts[1] not in _WEIGHTED_TYPES:
+                    raise FllError(f"unknown weighted type; expected {list(_WEIGHTED_TYPES)}",
+                                   ln, parts[1])
+                v.weighted_type = parts[1]
+            else:
+                r = _number(parts[1], ln)
+                if not (r == int(r) if math.isfinite(r) else False) or not 1 <= r <= MAX_RESOLUTION:
+                    raise FllError(f"resolution must be an integer in [1, {MAX_RESOLUTION}]",
+                                   ln, parts[1])
+                v.resolution = int(r)
+    elif key == "term":
+        if len(v.terms) >= MAX_TERMS:
+            raise FllError(f"more than {MAX_TERMS} terms in one variable are not supported",
+                           ln, key)
+        parts = value.split(None, 2)
+        if len(parts) < 2:
+            raise FllError("term needs a name and a kind", ln, value or key)
+        tname, kname = parts[0], parts[1]
+        rest = parts[2] if len(parts) > 2 else ""
+        if kname not in _terms.KINDS:
+            raise FllError(f"unknown term kind; expected one of {sorted(_terms.KINDS)}",
+                           ln, kname)
+        if kname == "Function":
+            if not rest.strip():
+                raise FllError("Function term needs a formula", ln, tname)
+            try:
+                expr = parse_expression(rest.strip())
+            except FllError as e:
+                raise FllError(f"in Function term {tname!r}: {e.base}", ln, e.token) from None
+            v.terms.append((Term(tname, kname, expr), np.zeros((0,), np.float64)))
+            return
+        nums = [_number(t, ln) for t in rest.split()]
+        try:
+            p = _terms.check_params(kname, tname, nums)
+        except ValueError as e:
+            raise FllError(str(e), ln, tname) from None
+        v.terms.append((Term(tname, kname), p))
+    else:
+        raise FllError(f"unknown key for {'an output' if v.output else 'an input'} variable",
+                       ln, key)
+
+
+def _block_key(b: _Block, key, value, ln, dialect):
+    if key == "enabled":
+        b.enabled = _bool(value, ln)
+    elif key == "conjunction":
+        b.conjunction = _norm_value(value, TNORMS, ln, "T-norm")
+    elif key == "disjunction":
+        b.disjunction = _norm_value(value, SNORMS, ln, "S-norm")
+    elif key == "implication":
+        b.implication = _norm_value(value, TNORMS, ln, "T-norm")
+    elif key == "activation":
+        if dialect == 5:
+            b.implication = _norm_value(value, TNORMS, ln, "T-norm")
+        elif value not in ("", "none") and value.split()[0] not in _ACTIVATIONS:
+            raise FllError(f"activation method not supported; supported: {list(_ACTIVATIONS)}",
+                           ln, value.split()[0])
+    else:
+        raise FllError("unknown key for a rule block", ln, key)
+
+
+def _tokens(text: str) -> list[str]:
+    return text.replace("(", " ( ").replace(")", " ) ").split()
+
+
+class _RuleParser:
+    def __init__(self, text, ln, inputs, outputs):
+        self.toks = _tokens(text)
+        self.i = 0
+        self.ln = ln
+        self.inputs = {v.name: k for k, v in enumerate(inputs)}
+        self.outputs = {v.name: k for k, v in enumerate(outputs)}
+        self.ivars, self.ovars = inputs, outputs
+
+    def peek(self):
+        return self.toks[self.i] if self.i < len(self.toks) else None
+
+    def take(self, what):
+        t = self.peek()
+        if t is None:
+            raise FllError(f"rule ends early; expected {what}", self.ln, "<end>")
+        self.i += 1
+        return t
+
+    def parse(self):
+        if self.take("'if'") != "if":
+            raise FllError("a rule starts with 'if'", self.ln, self.toks[0])
+        ante = self.or_expr()
+        t = self.take("'then'")
+        if t != "then":
+            raise FllError("expected 'and', 'or' or 'then'", self.ln, t)
+        cons = [self.conclusion()]
+        weight = 1.0
+        while self.peek() is not None:
+            t = self.take("'and' or 'with'")
+            if t == "and":
+                cons.append(self.conclusion())
+            elif t == "with":
+                weight = _number(self.take("a weight"), self.ln)
+                if self.peek() is not None:
+                    raise FllError("unexpected text after the weight", self.ln, self.peek())
+            else:
+                raise FllError("expected 'and' or 'with' in the consequent", self.ln, t)
+        return ante, tuple(cons), weight
+
+    def or_expr(self):
+        node = self.and_expr()
+        while self.peek() == "or":
+            self.i += 1
+            node = Operator("or", node, self.and_expr())
+        return node
+
+    def and_expr(self):
+        node = self.atom()
+        while self.peek() == "and":
+            self.i += 1
+            node = Operator("and", node, self.atom())
+        return node
+
+    def atom(self, depth=0):
+        t = self.take("a proposition")
+        if t == "(":
+            if depth > 100:
+                raise FllError("parentheses nested too deeply", self.ln, t)
+            node = self.or_expr()
+            if self.take("')'") != ")":
+                raise FllError("expected ')'", self.ln, self.toks[self.i - 1])
+            return node
+        if t in self.inputs:
+            out, var, vobj = False, self.inputs[t], self.ivars[self.inputs[t]]
+        elif t in self.outputs:
+            out, var, vobj = True, self.outputs[t], self.ovars[self.outputs[t]]
+        else:
+            raise FllError("unknown variable in antecedent", self.ln, t)
+        hedges, term = self.is_hedges_term(vobj, allow_any=True)
+        return Proposition(out, var, term, hedges)
+
+    def is_hedges_term(self, vobj, allow_any):
+        t = self.take("'is'")
+        if t != "is":
+            raise FllError("expected 'is'", self.ln, t)
+        names = [tm.name for tm, _ in vobj.terms]
+        hedges = []
+        while True:
+            t = self.take("a term")
+            nxt = self.peek()
+            ends = nxt in (None, "and", "or", "then", "with", ")")
+            if t in names and (t not in HEDGES or ends):
+                return tuple(hedges), names.index(t)
+            if t in HEDGES:
+                if t == "any":
+                    if not allow_any:
+                        raise FllError("'any' is not allowed in a consequent", self.ln, t)
+                    hedges.append(t)
+                    if ends:
+                        return tuple(hedges), -1
+                    continue
+                hedges.append(t)
+                continue
+            raise FllError(f"unknown term of variable {vobj.name!r}", self.ln, t)
+
+    def conclusion(self):
+        t = self.take("an output variable")
+        if t not in self.outputs:
+            raise FllError("unknown output variable in consequent", self.ln, t)
+        vobj = self.ovars[self.outputs[t]]
+        hedges, term = self.is_hedges_term(vobj, allow_any=False)
+        return Conclusion(self.outputs[t], term, hedges)
+
+
+def _uses_op(node, op):
+    if isinstance(node, Proposition):
+        return False
+    return node.op == op or _uses_op(node.left, op) or _uses_op(node.right, op)
+
+
+def _build(name, description, inputs, outputs, blocks, dialect, default_resolution):
+    for group in (inputs, outputs):
+        seen = set()
+        for v in group:
+            if v.name in seen:
+                raise FllError("duplicate variable name", v.line, v.name)
+            seen.add(v.name)
+    both = {v.name for v in inputs} & {v.name for v in outputs}
+    if both:
+        raise FllError("a name is both an input and an output", None, sorted(both)[0])
+    in_vars, in_params = [], []
+    for v in inputs:
+        in_vars.append(InputVariable(v.name, tuple(t for t, _ in v.terms), v.enabled,
+                                     v.lock_range, v.description))
+        in_params.append(VariableParams(np.asarray(v.range, np.float64),
+                                        tuple(p for _, p in v.terms)))
+    out_vars, out_params = [], []
+    for v in outputs:
+        res = v.resolution if v.resolution is not None else default_resolution
+        out_vars.append(OutputVariable(v.name, tuple(t for t, _ in v.terms), v.enabled,
+                                       v.lock_range, v.lock_previous, v.aggregation,
+                                       v.defuzzifier, res, v.weighted_type, v.description))
+        out_params.append(OutputParams(np.asarray(v.range, np.float64),
+                                       np.asarray(v.default, np.float64),
+                                       tuple(p for _, p in v.terms)))
+    rb, weights = [], []
+    for b in blocks:
+        rules, w = [], []
+        for text, ln in b.rules:
+            ante, cons, weight = _RuleParser(text, ln, inputs, outputs).parse()
+            if _uses_op(ante, "and") and b.conjunction is None:
+                raise FllError("rule uses 'and' but the block's conjunction is none", ln, "and")
+            if _uses_op(ante, "or") and b.disjunction is None:
+                raise FllError("rule uses 'or' but the block's disjunction is none", ln, "or")
+            rules.append(Rule(text, ante, cons))
+            w.append(weight)
+        rb.append(RuleBlock(b.name, tuple(rules), b.enabled, b.conjunction, b.disjunction,
+                            b.implication, b.activation, b.description))
+        weights.append(np.asarray(w, np.float64))
+    structure = Structure(name, tuple(in_vars), tuple(out_vars), tuple(rb), dialect, description)
+    params = EngineParams(tuple(in_params), tuple(out_params), tuple(weights))
+    return structure, params
+
+
+def _fmt(x: float) -> str:
+    x = float(x)
+    if math.isnan(x):
+        return "nan"
+    if math.isinf(x):
+        return "inf" if x > 0 else "-inf"
+    return repr(x)
+
+
+def _ante_text(node, S: Structure, top=True) -> str:
+    if isinstance(node, Proposition):
+        var = S.outputs[node.var] if node.output else S.inputs[node.var]
+        words = [var.name, "is", *node.hedges]
+        if node.term >= 0:
+            words.append(var.terms[node.term].name)
+        return " ".join(words)
+    left = _ante_text(node.left, S, False)
+    right = _ante_text(node.right, S, False)
+    s = f"{left} {node.op} {right}"
+    return s if top else f"( {s} )"
+
+
+def _rule_text(rule: Rule, S: Structure, weight: float) -> str:
+    cons = " and ".join(" ".join([S.outputs[c.var].name, "is", *c.hedges,
+                                  S.outputs[c.var].terms[c.term].name])
+                        for c in rule.consequents)
+    text = f"if {_ante_text(rule.antecedent, S)} then {cons}"
+    if weight != 1.0:
+        text += f" with {_fmt(weight)}"
+    return text
+
+
+def format_fll(structure: Structure, params: EngineParams, dialect: int | None = None) -> str:
+    """FLL text of an engine (fuzzylite 6 dialect unless ``dialect=5``), full precision."""
+    S, P = structure, params
+    d = dialect or 6
+    b = lambda v: "true" if v else "false"  # noqa: E731
+    lines = [f"Engine: {S.name}"]
+    if S.description:
+        lines.append(f"description: {S.description}")
+
+    def terms(var, vp):
+        for t, p in zip(var.terms, vp.terms):
+            if t.kind == "Function":
+                lines.append(f"  term: {t.name} Function {t.expr.text}")
+            else:
+                arr = np.asarray(p, np.float64).tolist()
+                k = _terms.KINDS[t.kind]
+                if k.has_height and arr and arr[-1] == 1.0:
+                    arr = arr[:-1]
+                lines.append(f"  term: {t.name} {t.kind} " + " ".join(_fmt(a) for a in arr))
+
+    for v, vp in zip(S.inputs, P.inputs):
+        lines.append(f"InputVariable: {v.name}")
+        if v.description:
+            lines.append(f"  description: {v.description}")
+        lines.append(f"  enabled: {b(v.enabled)}")
+        lines.append(f"  range: {_fmt(vp.range[0])} {_fmt(vp.range[1])}")
+        if d >= 6:
+            lines.append(f"  lock-range: {b(v.lock_range)}")
+        terms(v, vp)
+    for v, vp in zip(S.outputs, P.outputs):
+        lines.append(f"OutputVariable: {v.name}")
+        if v.description:
+            lines.append(f"  description: {v.description}")
+        lines.append(f"  enabled: {b(v.enabled)}")
+        lines.append(f"  range: {_fmt(vp.range[0])} {_fmt(vp.range[1])}")
+        if d >= 6:
+            lines.append(f"  lock-range: {b(v.lock_range)}")
+        lines.append(f"  {'aggregation' if d >= 6 else 'accumulation'}: {v.aggregation or 'none'}")
+        if v.defuzzifier is None:
+            lines.append("  defuzzifier: none")
+        elif v.defuzzifier in ("WeightedAverage", "WeightedSum"):
+            lines.append(f"  defuzzifier: {v.defuzzifier} {v.weighted_type}")
+        elif v.defuzzifier == "CenterAverage":
+            lines.append("  defuzzifier: CenterAverage")
+        else:
+            lines.append(f"  defuzzifier: {v.defuzzifier} {v.resolution}")
+        lines.append(f"  default: {_fmt(vp.default)}")
+        lines.append(f"  lock-previous: {b(v.lock_previous)}")
+        if d < 6:
+            lines.append(f"  lock-range: {b(v.lock_range)}")
+        terms(v, vp)
+    for blk, w in zip(S.blocks, P.weights):
+        lines.append(f"RuleBlock: {blk.name}")
+        if blk.description:
+            lines.append(f"  description: {blk.description}")
+        lines.append(f"  enabled: {b(blk.enabled)}")
+        lines.append(f"  conjunction: {blk.conjunction or 'none'}")
+        lines.append(f"  disjunction: {blk.disjunction or 'none'}")
+        if d >= 6:
+            lines.append(f"  implication: {blk.implication or 'none'}")
+            lines.append(f"  activation: {blk.activation}")
+        else:
+            lines.append(f"  activation: {blk.implication or 'none'}")
+        for rule, wt in zip(blk.rules, np.asarray(w, np.float64).tolist()):
+            lines.append(f"  rule: {_rule_text(rule, S, wt)}")
+    return "\n".join(lines) + "\n"
+
+
+def read_fld(path_or_text) -> tuple[list[str], np.ndarray]:
+    """Reads a fuzzylite ``.fld`` data file.
+
+    Both layouts are understood: fuzzylite 6 (a header line of variable names, then rows)
+    and 5.x (``#@InputVariable: X; @OutputVariable: Y;`` comment headers).
+
+    Returns:
+        ``(names, values)`` with values (n_rows, n_columns) float64; ``nan`` literals kept.
+    """
+    if isinstance(path_or_text, os.PathLike) or (isinstance(path_or_text, str)
+                                                 and "\n" not in path_or_text):
+        with open(path_or_text, encoding="utf-8") as fh:
+            text = fh.read()
+    else:
+        text = path_or_text
+    names: list[str] = []
+    rows: list[list[float]] = []
+    for ln, raw in enumerate(text.splitlines(), start=1):
+        s = raw.strip()
+        if not s:
+            continue
+        if s.startswith("#"):
+            if s.startswith("#@") and "Variable:" in s:
+                for part in s[1:].split(";"):
+                    part = part.strip()
+                    if part.startswith("@") and ":" in part:
+                        names.append(part.split(":", 1)[1].strip())
+            continue
+        toks = s.split()
+        if not names and not rows:
+            try:
+                [_number(t, ln) for t in toks]
+            except FllError:
+                names = toks
+                continue
+        rows.append([_number(t, ln) for t in toks])
+    if rows and names and any(len(r) != len(names) for r in rows):
+        raise ValueError(f"rows of the .fld file do not all have {len(names)} columns")
+    return names, np.asarray(rows, np.float64).reshape(len(rows), -1)
+
+
+def _check_names(names: Sequence[str]):
+    return list(names)

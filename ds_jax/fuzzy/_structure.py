@@ -1,0 +1,167 @@
+"""Static structure (hashable) and numeric parameters (pytree) of a fuzzy engine.
+
+The structure holds everything that decides the shape of the computation: variables,
+term kinds, rules, operators, defuzzifiers, resolutions. It is a tree of frozen
+dataclasses, hashable, so it can be a static argument of ``jax.jit``.
+
+The parameters are NamedTuples of arrays: term parameter vectors, variable ranges,
+output defaults and rule weights. They are what ``vmap`` sweeps and ``grad`` tunes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, NamedTuple, Union
+
+import jax
+import numpy as np
+
+from ._expr import Expression
+
+
+@dataclasses.dataclass(frozen=True)
+class Term:
+    """A term's static part; its numbers live in the params pytree.
+
+    Attributes:
+        name: the term's name in its variable.
+        kind: fuzzylite class name (see ``ds_jax.fuzzy.KINDS``).
+        expr: the parsed formula of a Function term, else None.
+    """
+
+    name: str
+    kind: str
+    expr: Expression | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class InputVariable:
+    name: str
+    terms: tuple[Term, ...]
+    enabled: bool = True
+    lock_range: bool = False
+    description: str = ""
+
+
+@dataclasses.dataclass(frozen=True)
+class OutputVariable:
+    """An output variable's static part.
+
+    Attributes:
+        aggregation: S-norm name, or None (fuzzylite ``none``).
+        defuzzifier: Centroid, Bisector, MeanOfMaximum, SmallestOfMaximum,
+            LargestOfMaximum, WeightedAverage, WeightedSum, or the ds_jax extensions
+            ExactCentroid and CenterAverage; None when the file says none.
+        resolution: grid size of the integral defuzzifiers.
+        weighted_type: TakagiSugeno, Tsukamoto or Automatic (weighted defuzzifiers).
+    """
+
+    name: str
+    terms: tuple[Term, ...]
+    enabled: bool = True
+    lock_range: bool = False
+    lock_previous: bool = False
+    aggregation: str | None = "Maximum"
+    defuzzifier: str | None = "Centroid"
+    resolution: int = 100
+    weighted_type: str = "Automatic"
+    description: str = ""
+
+
+@dataclasses.dataclass(frozen=True)
+class Proposition:
+    """``variable is [hedges] term``; ``output`` says whether the variable is an output."""
+
+    output: bool
+    var: int
+    term: int  # -1 when the only hedge is 'any' with no term
+    hedges: tuple[str, ...] = ()
+
+
+@dataclasses.dataclass(frozen=True)
+class Operator:
+    """``left and right`` or ``left or right`` in an antecedent."""
+
+    op: str  # "and" | "or"
+    left: "Antecedent"
+    right: "Antecedent"
+
+
+Antecedent = Union[Proposition, Operator]
+
+
+@dataclasses.dataclass(frozen=True)
+class Conclusion:
+    """``output is [hedges] term`` in a consequent."""
+
+    var: int
+    term: int
+    hedges: tuple[str, ...] = ()
+
+
+@dataclasses.dataclass(frozen=True)
+class Rule:
+    text: str
+    antecedent: Antecedent
+    consequents: tuple[Conclusion, ...]
+
+
+@dataclasses.dataclass(frozen=True)
+class RuleBlock:
+    name: str
+    rules: tuple[Rule, ...]
+    enabled: bool = True
+    conjunction: str | None = None
+    disjunction: str | None = None
+    implication: str | None = None
+    activation: str = "General"
+    description: str = ""
+
+
+@dataclasses.dataclass(frozen=True)
+class Structure:
+    """The static part of an engine.
+
+    Attributes:
+        dialect: 5 for fuzzylite 5.x semantics (no input lock-range; previous value is
+            the last result), 6 for fuzzylite 6+.
+        threshold: a rule fires only when its activation degree is >= this (fuzzylite's
+            ``Op::isGt(degree, 0)`` with its 1e-6 tolerance).
+    """
+
+    name: str
+    inputs: tuple[InputVariable, ...]
+    outputs: tuple[OutputVariable, ...]
+    blocks: tuple[RuleBlock, ...]
+    dialect: int = 6
+    description: str = ""
+    threshold: float = 1e-6
+
+
+class VariableParams(NamedTuple):
+    range: Any  # (2,) minimum, maximum
+    terms: tuple  # one parameter vector per term, (k_t,)
+
+
+class OutputParams(NamedTuple):
+    range: Any  # (2,) minimum, maximum
+    default: Any  # () value when no rule fires
+    terms: tuple  # one parameter vector per term, (k_t,)
+
+
+class EngineParams(NamedTuple):
+    inputs: tuple  # VariableParams per input variable
+    outputs: tuple  # OutputParams per output variable
+    weights: tuple  # (n_rules,) per rule block
+
+
+def cast_params(params: EngineParams, dtype) -> EngineParams:
+    """Casts every leaf of a params pytree to ``dtype`` (e.g. ``jnp.float32``)."""
+    import jax.numpy as jnp
+
+    return jax.tree.map(lambda a: jnp.asarray(a, dtype), params)
+
+
+def numpy_params(params: EngineParams) -> EngineParams:
+    """The params pytree as float64 numpy arrays (for writing files)."""
+    return jax.tree.map(lambda a: np.asarray(a, np.float64), params)

@@ -1,0 +1,27 @@
+"""Test configuration shared by the whole suite.
+
+float64 is on for parity with fuzzylite references; rank promotion raises so silent
+broadcasting bugs surface. Tests that need ../shared/data skip when it is absent.
+"""
+
+import os
+import pathlib
+
+import jax
+import pytest
+
+jax.config.update("jax_enable_x64", True)
+jax.config.update("jax_numpy_rank_promotion", "raise")
+
+REPO = pathlib.Path(__file__).resolve().parents[1]
+SHARED = pathlib.Path(os.environ.get("DS_JAX_SHARED", REPO.parent / "shared"))
+DATA = SHARED / "data"
+
+
+def data_path(*parts) -> pathlib.Path:
+    """Path under ../shared/data, or skip the test with the reason."""
+    p = DATA.joinpath(*parts)
+    if not p.exists():
+        pytest.skip(f"external test data not found: {p} (set DS_JAX_SHARED or provide "
+                    "../shared/data)")
+    return p
