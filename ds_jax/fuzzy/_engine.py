@@ -187,8 +187,10 @@ def step(structure: Structure, params: EngineParams, state: State, x):
             if not S.outputs[o].enabled:
                 continue
             pos = np.array([p for p, _, _ in items])
-            d = degree[pos]
-            f = fired[pos]
+            if len(pos) == degree.shape[0] and np.all(pos == np.arange(len(pos))):
+                d, f = degree, fired
+            else:
+                d, f = _select(degree, pos), _select(fired.astype(degree.dtype), pos) > 0
             chains = [ch for _, _, ch in items]
             if any(h for ch in chains for h in ch):
                 vals = []
@@ -216,7 +218,8 @@ def step(structure: Structure, params: EngineParams, state: State, x):
                 fired = deg >= S.threshold
                 emit(block, [r], deg[None], fired[None])
             continue
-        degrees = _block_degrees(block, prop_value, tree_value, conj, disj, dtype)
+        degrees = _block_degrees(block, prop_value, tree_value, conj, disj, dtype,
+                                 S.inputs)
         degrees = weights * degrees
         fired = degrees >= S.threshold  # NaN never fires
         emit(block, list(range(len(block.rules))), degrees, fired)
@@ -253,7 +256,7 @@ def step(structure: Structure, params: EngineParams, state: State, x):
     return State(y, new_prev.astype(dtype)), y
 
 
-def _block_degrees(block, prop_value, tree_value, conj, disj, dtype):
+def _block_degrees(block, prop_value, tree_value, conj, disj, dtype, block_inputs):
     """Antecedent degrees (n_rules,) of a block whose rules read only inputs.
 
     Pure conjunctions and pure disjunctions are evaluated as one gather over the vector
@@ -283,6 +286,7 @@ def _block_degrees(block, prop_value, tree_value, conj, disj, dtype):
     one, zero = len(vals), len(vals) + 1
     pv = jnp.stack([jnp.asarray(v, dtype) for v in vals] + [jnp.ones((), dtype),
                                                            jnp.zeros((), dtype)])
+    plist = list(props)
     order, parts = [], []
     for name, pad, fn in (("and", one, conj), ("or", zero, disj)):
         g = groups[name]
@@ -292,16 +296,70 @@ def _block_degrees(block, prop_value, tree_value, conj, disj, dtype):
         idx = np.full((len(g), width), pad, dtype=np.int32)
         for k, (_, ix) in enumerate(g):
             idx[k, : len(ix)] = ix
-        m = pv[idx]  # (R_g, width)
-        parts.append(m[:, 0] if width == 1 else _fold(fn, [m[:, c] for c in range(width)]))
+        cols = []
+        for c in range(width):
+            col = idx[:, c]
+            # a column whose propositions all read one input with the same hedges is a
+            # selection from that input's term memberships: often a broadcast (grids)
+            key = {(plist[k].output, plist[k].var, plist[k].hedges) if k < len(plist)
+                   else None for k in col}
+            if len(key) == 1 and None not in key and not next(iter(key))[0] and \
+                    "any" not in next(iter(key))[2]:
+                _, v, hed = next(iter(key))
+                vec = jnp.stack([jnp.asarray(prop_value(Proposition(False, v, t, hed)), dtype)
+                                 for t in range(len(block_inputs[v].terms))])
+                cols.append(_select(vec, np.array([plist[k].term for k in col])))
+            else:
+                cols.append(_select(pv, col))
+        parts.append(cols[0] if width == 1 else _fold(fn, cols))
         order += [r for r, _ in g]
     if groups["tree"]:
         parts.append(jnp.stack([tree_value(block.rules[r].antecedent, conj, disj)
                                 for r, _ in groups["tree"]]))
         order += [r for r, _ in groups["tree"]]
-    deg = jnp.concatenate(parts)
+    deg = jnp.concatenate(parts) if len(parts) > 1 else parts[0]
     inv = np.argsort(np.array(order))
-    return deg[inv]
+    return deg if np.array_equal(inv, np.arange(len(inv))) else deg[inv]
+
+
+def _select(vec, idx):
+    """``vec[idx]`` for a static integer array ``idx``, as a one-hot matrix product.
+
+    XLA's CPU gather is a scalar loop; a product with a 0/1 matrix is exact (every
+    sum has one non-zero term) and vectorises. NaN entries are carried separately so a
+    NaN proposition poisons only the rules that use it, as in fuzzylite.
+    """
+    idx = np.asarray(idx)
+    n = vec.shape[0]
+    if idx.ndim == 1 and idx.size % n == 0:
+        # idx == repeat(tile(arange(n), a), b): a broadcast, no data movement
+        for b in range(1, idx.size // n + 1):
+            if (idx.size // n) % b:
+                continue
+            a = idx.size // (n * b)
+            pat = np.broadcast_to(np.arange(n)[None, :, None], (a, n, b)).reshape(-1)
+            if np.array_equal(idx, pat):
+                return jnp.broadcast_to(vec[None, :, None], (a, n, b)).reshape(-1)
+    if idx.size <= 64:
+        # static slices, no gather (XLA's CPU gather of a batched operand is slow)
+        return jnp.stack([vec[int(k)] for k in idx.reshape(-1)]).reshape(idx.shape)
+    onehot = np.zeros((vec.shape[0], idx.size), np.float32)
+    onehot[idx.reshape(-1), np.arange(idx.size)] = 1.0
+    oh = jnp.asarray(onehot, vec.dtype)
+    bad = jnp.isnan(vec)
+    clean = jnp.where(bad, 0.0, vec)
+    out = jnp.dot(clean, oh, precision=jax.lax.Precision.HIGHEST)
+    hit = jnp.dot(bad.astype(vec.dtype), oh) > 0
+    return jnp.where(hit, jnp.nan, out).reshape(idx.shape)
+
+
+def _term_max(terms, degree, n_terms):
+    """(len(used),) max activation degree per used term; ``used`` the sorted term ids."""
+    used = np.unique(terms)
+    if np.array_equal(terms, used):
+        return used, degree
+    mask = terms[None, :] == used[:, None]  # (n_used, k) static
+    return used, jnp.max(jnp.where(mask, degree[None, :], 0.0), axis=1)
 
 
 def _grid(op, resolution, dtype):
@@ -320,12 +378,11 @@ def _aggregate_on(var: OutputVariable, op, chs, xs, env, xin, n_in):
         impl = tnorm(chs[0].implication or "Minimum")
         allterms = np.concatenate([c.terms for c in chs])
         alldeg = jnp.concatenate([c.degree for c in chs])
-        used = np.unique(allterms)
+        used, wmax = _term_max(allterms, alldeg, len(terms))
         rows = []
-        for t in used:
-            w = jnp.max(alldeg[np.nonzero(allterms == t)[0]])
+        for k, t in enumerate(used):
             mu = _term_value(terms[t], op.terms[t], xs, env, n_in, xin)
-            rows.append(impl(mu, w))
+            rows.append(impl(mu, wmax[k]))
         return _fold(jnp.maximum, rows)
     s = snorm(agg)
     acc = jnp.zeros_like(xs)
@@ -350,8 +407,10 @@ def _defuzzify(var: OutputVariable, op, chs, env, xin, n_in, dtype):
             valid = valid & (n_fired <= 1)
         res = var.resolution
         xs = _grid(op, res, dtype)
-        mu = _aggregate_on(var, op, chs, xs, env, xin, n_in)
         finite = jnp.isfinite(lo + hi)
+        if name == "Centroid" and _level_path_ok(var, chs):
+            return jnp.where(finite, _centroid_by_levels(var, op, chs, xs), jnp.nan), valid
+        mu = _aggregate_on(var, op, chs, xs, env, xin, n_in)
         if name == "Centroid":
             out = jnp.sum(mu * xs) / jnp.sum(mu)
         elif name == "Bisector":
@@ -393,6 +452,78 @@ def _defuzzify(var: OutputVariable, op, chs, env, xin, n_in, dtype):
     if name == "WeightedSum":
         return jnp.sum(wz), valid
     return jnp.sum(wz) / jnp.sum(w), valid
+
+
+MAX_LEVEL_TERMS = 8
+
+
+def _level_path_ok(var: OutputVariable, chs) -> bool:
+    if var.aggregation not in ("Maximum", None):
+        return False
+    if {c.implication or "Minimum" for c in chs} != {"Minimum"}:
+        return False
+    used = np.unique(np.concatenate([c.terms for c in chs]))
+    return len(used) <= MAX_LEVEL_TERMS and all(
+        var.terms[t].kind not in TSK_KINDS for t in used)
+
+
+def _centroid_by_levels(var: OutputVariable, op, chs, xs):
+    """fuzzylite's midpoint-rule centroid of max_t min(mu_t(x_i), w_t), by level sets.
+
+    min(m, w) is the integral over levels s in [0, w] of [m >= s], so with the degrees
+    sorted w_(1) >= ... >= w_(n) >= w_(n+1) = 0 and A_k the k terms of largest degree,
+
+        sum_i x_i agg_i = sum_k H_{A_k}(w_(k)) - H_{A_k}(w_(k+1)),
+        H_A(s) = sum_i x_i min(M_A,i, s),   M_A,i = max_{t in A} mu_t(x_i).
+
+    H_A is tabulated once per parameter set for every subset A of the output's terms
+    (sorted M_A and prefix sums; 2^n x resolution values, independent of the inputs), so
+    each inference costs O(n log resolution) instead of O(n x resolution). The sum is
+    the grid sum of fuzzylite's Centroid, only in another order.
+    """
+    allterms = np.concatenate([c.terms for c in chs])
+    alldeg = jnp.concatenate([c.degree for c in chs])
+    used, w = _term_max(allterms, alldeg, len(var.terms))
+    n, res = len(used), xs.shape[0]
+    # tables (independent of the inputs; vmap keeps them unbatched)
+    mu = jnp.stack([_terms.KINDS[var.terms[t].kind].membership(op.terms[t], xs) for t in used])
+    subsets = np.array([[(a >> k) & 1 for k in range(n)] for a in range(2 ** n)], bool)
+    m_a = jnp.max(jnp.where(subsets[:, :, None], mu[None], 0.0), axis=1)  # (2^n, res)
+    order = jnp.argsort(m_a, axis=1)
+    m_sorted = jnp.take_along_axis(m_a, order, axis=1)
+    x_sorted = xs[order]
+    zero = jnp.zeros((2 ** n, 1), xs.dtype)
+    pre_xm = jnp.concatenate([zero, jnp.cumsum(x_sorted * m_sorted, axis=1)], axis=1)
+    pre_m = jnp.concatenate([zero, jnp.cumsum(m_sorted, axis=1)], axis=1)
+    suf_x = jnp.concatenate([jnp.cumsum(x_sorted[:, ::-1], axis=1)[:, ::-1], zero], axis=1)
+    # rows padded with +inf to a power of two for a branch-free binary search
+    width = 1 << int(np.ceil(np.log2(res + 1)))
+    pad = jnp.full((2 ** n, width - res), jnp.inf, xs.dtype)
+    flat_m = jnp.concatenate([m_sorted, pad], axis=1).reshape(-1)
+    table = jnp.stack([pre_xm, pre_m, suf_x], axis=-1).reshape(-1, 3)  # (2^n (res+1), 3)
+    # per inference: rank the degrees (descending, ties by index) without a sort
+    ar = np.arange(n)
+    before = (w[None, :] > w[:, None]) | ((w[None, :] == w[:, None]) & (ar[None, :] < ar[:, None]))
+    rank = jnp.sum(before, axis=1)  # (n,)
+    onehot = rank[None, :] == ar[:, None]  # (k, t)
+    ws = jnp.sum(jnp.where(onehot, w[None, :], 0.0), axis=1)
+    nxt = jnp.concatenate([ws[1:], jnp.zeros((1,), ws.dtype)])
+    bits = jnp.asarray(1 << ar, jnp.int32)
+    masks = jnp.sum(jnp.where(rank[None, :] <= ar[:, None], bits[None, :], 0), axis=1)
+    # H_{A_k} at both ends of each level band, as one vector of 2n queries
+    q_mask = jnp.concatenate([masks, masks])
+    q_s = jnp.concatenate([ws, nxt])
+    lo_, hi_ = jnp.zeros_like(q_mask), jnp.full_like(q_mask, res)
+    for _ in range(int(np.ceil(np.log2(res + 1)))):  # lower bound: pos = #(m_A < s)
+        mid = (lo_ + hi_) // 2
+        go = (flat_m[q_mask * width + mid] < q_s) & (mid < hi_)
+        lo_ = jnp.where(go, mid + 1, lo_)
+        hi_ = jnp.where(go, hi_, mid)
+    pos = lo_
+    row = table[q_mask * (res + 1) + pos]  # (2n, 3)
+    num = row[:, 0] + q_s * row[:, 2]
+    den = row[:, 1] + q_s * (res - pos)
+    return (jnp.sum(num[:n]) - jnp.sum(num[n:])) / (jnp.sum(den[:n]) - jnp.sum(den[n:]))
 
 
 def _bisector(mu, lo, hi, res):
