@@ -1,0 +1,274 @@
+"""The ``ds-jax`` command line.
+
+::
+
+    ds-jax fuzzy eval ENGINE.fll --inputs 0.3,0.5 [--inputs ...] [--out FILE.fld]
+    ds-jax fuzzy eval ENGINE.fll --inputs-file DATA.fld
+    ds-jax fuzzy plot ENGINE.fll --out DIR
+    ds-jax reproduce [--out DIR] [--quick]
+    ds-jax --version
+
+Errors in the user's files or arguments end the program with exit status 2 and one line
+``ds-jax: error: ...`` on stderr (no traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+import re
+import sys
+
+from . import __version__
+
+PROG = "ds-jax"
+_NUMBER_LIST = re.compile(r"^\s*-[0-9.]")
+
+
+class UsageError(Exception):
+    """A problem with the user's input: reported as one line, exit status 2."""
+
+
+def _fail(message: str):
+    print(f"{PROG}: error: {' '.join(str(message).split())}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {v}")
+    return v
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog=PROG,
+        description="JAX-vectorised fuzzy inference and the methods of Teixeira (UTFPR 2021).")
+    p.add_argument("--version", action="version", version=f"{PROG} {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    fz = sub.add_parser("fuzzy", help="evaluate or plot a fuzzylite .fll engine",
+                        description="Evaluate or plot a fuzzylite .fll engine.")
+    fsub = fz.add_subparsers(dest="fuzzy_command", metavar="ACTION", required=True)
+
+    ev = fsub.add_parser(
+        "eval", help="evaluate an engine on input rows",
+        description="Evaluate ENGINE.fll on rows of inputs and print one row of outputs per "
+                    "input row (columns: the output variables). NaN inputs follow fuzzylite "
+                    "(no rule fires: the output's default). Rows form a sequence when an "
+                    "output locks its previous value.")
+    ev.add_argument("engine", metavar="ENGINE.fll", help="fuzzylite engine file")
+    src = ev.add_mutually_exclusive_group(required=True)
+    src.add_argument("--inputs", action="append", metavar="X1,X2,...",
+                     help="one input row, values in the engine's input order, comma "
+                          "separated; repeat for more rows")
+    src.add_argument("--inputs-file", metavar="FILE",
+                     help=".fld file, or a whitespace/comma separated table with a header of "
+                          "input names (any order, extra columns ignored) or no header "
+                          "(columns in input order)")
+    ev.add_argument("--resolution", type=_positive_int, default=100, metavar="N",
+                    help="resolution of integral defuzzifiers whose line gives none "
+                         "(default: %(default)s, fuzzylite 6)")
+    ev.add_argument("--float32", action="store_true",
+                    help="compute in float32 (default: float64, jax_enable_x64 on)")
+    ev.add_argument("--out", metavar="FILE",
+                    help="also write inputs and outputs as an .fld file (full precision)")
+
+    pl = fsub.add_parser("plot", help="plot membership functions and control surfaces",
+                         description="Write ENGINE's membership functions and, per output, "
+                                     "a control surface for every input pair its rules read "
+                                     "(a curve for single-input outputs), as PNG files.")
+    pl.add_argument("engine", metavar="ENGINE.fll", help="fuzzylite engine file")
+    pl.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
+    pl.add_argument("--grid", type=_positive_int, default=41, metavar="N",
+                    help="surface grid points per axis (default: %(default)s)")
+    pl.add_argument("--resolution", type=_positive_int, default=100, metavar="N",
+                    help="as for eval (default: %(default)s)")
+
+    rp = sub.add_parser("reproduce", help="regenerate the thesis's results into a report",
+                        description="Run every study (ds_jax.reproduce.STUDIES) and write "
+                                    "DIR/report.md with its figures. Exit status 1 when a "
+                                    "study failed (the others are still reported).")
+    rp.add_argument("--out", default="reproduce-out", metavar="DIR",
+                    help="output folder (default: %(default)s)")
+    rp.add_argument("--quick", action="store_true",
+                    help="smaller grids, for a fast check (about a minute)")
+    return p
+
+
+def _fix_negative_rows(argv: list[str]) -> list[str]:
+    """``--inputs -0.3,0.5`` -> ``--inputs=-0.3,0.5`` (argparse would take the value for an
+    option)."""
+    out, i = [], 0
+    while i < len(argv):
+        a = argv[i]
+        if a == "--inputs" and i + 1 < len(argv) and _NUMBER_LIST.match(argv[i + 1]):
+            out.append(f"--inputs={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(a)
+        i += 1
+    return out
+
+
+# --------------------------------------------------------------------------- fuzzy
+
+def _load(path: str, resolution: int):
+    from .fuzzy import FllError, load_fll
+
+    try:
+        return load_fll(pathlib.Path(path), default_resolution=resolution)
+    except FllError as e:
+        raise UsageError(f"{path}: {e}") from None
+
+
+def _parse_row(text: str, n: int, k: int) -> list[float]:
+    toks = [t for t in re.split(r"[,\s]+", text.strip()) if t]
+    try:
+        vals = [float(t) for t in toks]
+    except ValueError:
+        raise UsageError(f"--inputs #{k}: {text!r} is not a list of numbers") from None
+    if len(vals) != n:
+        raise UsageError(f"--inputs #{k}: expected {n} value(s) (one per input), got "
+                         f"{len(vals)}: {text!r}")
+    return vals
+
+
+def _read_table(path: str, engine):
+    """Input matrix from an .fld file or a whitespace/CSV table (header optional)."""
+    import numpy as np
+
+    from .fuzzy import FllError, read_fld
+
+    names = list(engine.input_names)
+    p = pathlib.Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"inputs file not found: {path}")
+    text = p.read_text(encoding="utf-8", errors="replace")
+    if p.suffix.lower() != ".fld":
+        text = "\n".join(line.replace(",", " ").replace(";", " ")
+                         for line in text.splitlines())
+    try:
+        header, values = read_fld(text + "\n")
+    except FllError as e:
+        raise UsageError(f"{path}: {e}") from None
+    except ValueError as e:
+        raise UsageError(f"{path}: {e}") from None
+    if values.shape[0] == 0:
+        raise UsageError(f"{path}: no data rows")
+    if header:
+        missing = [n for n in names if n not in header]
+        if missing:
+            raise UsageError(f"{path}: header {header} lacks input(s) {missing} of engine "
+                             f"{engine.name!r}")
+        return values[:, [header.index(n) for n in names]]
+    if values.shape[1] not in (len(names), len(names) + len(engine.output_names)):
+        raise UsageError(f"{path}: rows have {values.shape[1]} columns; expected "
+                         f"{len(names)} (inputs {names}) or {len(names)} inputs followed by "
+                         f"{len(engine.output_names)} outputs")
+    return np.asarray(values[:, :len(names)], dtype=np.float64)
+
+
+def _format_table(header, rows) -> str:
+    cells = [[f"{v:.10g}" for v in r] for r in rows]
+    widths = [max([len(h)] + [len(c[j]) for c in cells]) for j, h in enumerate(header)]
+    lines = [" ".join(h.rjust(w) for h, w in zip(header, widths)).rstrip()]
+    lines += [" ".join(c.rjust(w) for c, w in zip(r, widths)) for r in cells]
+    return "\n".join(lines)
+
+
+def _cmd_eval(args) -> int:
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from .fuzzy import evaluate
+
+    if not args.float32:
+        jax.config.update("jax_enable_x64", True)
+    engine = _load(args.engine, args.resolution)
+    names = engine.input_names
+    if not names:
+        raise UsageError(f"{args.engine}: engine {engine.name!r} has no input variables")
+    if args.inputs is not None:
+        xs = np.asarray([_parse_row(t, len(names), k + 1) for k, t in enumerate(args.inputs)],
+                        dtype=np.float64).reshape(-1, len(names))
+    else:
+        xs = _read_table(args.inputs_file, engine)
+    ys = evaluate(engine, xs, nan_policy="propagate",
+                  dtype=jnp.float32 if args.float32 else jnp.float64)
+    ys = np.asarray(ys, dtype=np.float64)
+    print(_format_table(list(engine.output_names), ys))
+    if args.out:
+        out = pathlib.Path(args.out)
+        if out.parent and not out.parent.exists():
+            out.parent.mkdir(parents=True, exist_ok=True)
+        header = " ".join(list(names) + list(engine.output_names))
+        body = "\n".join(" ".join(repr(float(v)) for v in row)
+                         for row in np.concatenate([xs, ys], axis=1))
+        out.write_text(header + "\n" + body + "\n", encoding="utf-8")
+    return 0
+
+
+def _cmd_plot(args) -> int:
+    import jax
+
+    from .fuzzy._plot import plot_engine
+
+    jax.config.update("jax_enable_x64", True)
+    engine = _load(args.engine, args.resolution)
+    stem = pathlib.Path(args.engine).stem
+    paths = plot_engine(engine, args.out, stem, n=args.grid)
+    for p in paths:
+        print(p)
+    return 0
+
+
+def _cmd_reproduce(args) -> int:
+    import jax
+
+    from . import reproduce
+
+    jax.config.update("jax_enable_x64", True)
+    rc = reproduce.run(args.out, quick=args.quick)
+    report = pathlib.Path(args.out) / reproduce.REPORT
+    print(f"{report}" + ("" if rc == 0 else "  (some studies FAILED: see the report)"))
+    return rc
+
+
+# --------------------------------------------------------------------------- main
+
+def main(argv: list[str] | None = None) -> int:
+    """Runs the command line ``argv`` (default ``sys.argv[1:]``); returns the exit status.
+
+    Usage errors exit with status 2 (argparse's usage message, or one line
+    ``ds-jax: error: ...`` for a bad file or value).
+    """
+    argv = _fix_negative_rows(list(sys.argv[1:] if argv is None else argv))
+    args = _parser().parse_args(argv)
+    from .fuzzy import FllError
+
+    handler = {"reproduce": _cmd_reproduce}.get(args.command)
+    if args.command == "fuzzy":
+        handler = {"eval": _cmd_eval, "plot": _cmd_plot}[args.fuzzy_command]
+    try:
+        return handler(args)
+    except UsageError as e:
+        _fail(str(e))
+    except FllError as e:
+        _fail(str(e))
+    except FileNotFoundError as e:
+        _fail(f"{e.filename}: no such file" if e.filename else str(e))
+    except OSError as e:
+        _fail(f"{e.filename}: {e.strerror}" if e.filename else str(e))
+    except ValueError as e:
+        _fail(str(e))
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
+
