@@ -21,6 +21,7 @@ from pathlib import Path
 __all__ = [
     "Timing",
     "cpu_model",
+    "fmt_count",
     "fmt_num",
     "fmt_rate",
     "fmt_seconds",
@@ -100,9 +101,9 @@ def fmt_seconds(s: float | None) -> str:
     if not _finite(s):
         return "-"
     if s >= 100:
-        return f"{s:.0f}"
+        return f"{s:.0f} s"
     if s >= 1:
-        return f"{s:.2f}"
+        return f"{s:.2f} s"
     if s >= 1e-3:
         return f"{s * 1e3:.2f} ms"
     return f"{s * 1e6:.1f} us"
@@ -113,6 +114,16 @@ def fmt_rate(r: float | None) -> str:
     if not _finite(r):
         return "-"
     return f"{r:.3g}" if r < 1e4 else f"{r:.3e}"
+
+
+def fmt_count(n: int) -> str:
+    """1000 -> '1e3', 20000 -> '2e4', 2500 -> '2500', 200 -> '200'."""
+    n = int(n)
+    if n >= 1000:
+        k = len(str(n)) - 1
+        if n % 10**k == 0:
+            return f"{n // 10**k}e{k}"
+    return str(n)
 
 
 def fmt_num(x: float | None, digits: int = 3) -> str:

@@ -29,6 +29,7 @@ delimited by ``<!-- fuzzy_bench:{cpu|gpu} start/end -->`` (other sections are ke
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import re
@@ -45,6 +46,7 @@ from typing import Self
 
 import numpy as np
 from _common import (
+    fmt_count,
     fmt_num,
     fmt_rate,
     fmt_seconds,
@@ -204,6 +206,15 @@ def make_inputs(model: FllEngine, n: int, seed: int) -> np.ndarray:
     u = rng.random((n, len(model.inputs)))
     r = model.ranges()
     return r[:, 0] + u * (r[:, 1] - r[:, 0])
+
+
+def source_digest(folder: Path) -> str:
+    """Short sha1 of the package's *.py files (identifies an uncommitted engine version)."""
+    h = hashlib.sha1()
+    for f in sorted(Path(folder).glob("*.py")):
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:10]
 
 
 def fis_seed(fis_id: str, base: int) -> int:
@@ -487,6 +498,7 @@ def _jax_worker(spec: dict, result_path: Path) -> int:
         if missing:
             raise ImportError(f"ds_jax.fuzzy lacks {', '.join(missing)}")
         meta["ds_jax"] = getattr(ds_jax, "__version__", "?")
+        meta["ds_jax_src"] = source_digest(Path(fuzzy.__file__).parent)
     if g.failed:
         return 2
     save()
@@ -509,9 +521,9 @@ def _jax_worker(spec: dict, result_path: Path) -> int:
         names = list(getattr(eng, "output_names", model.output_names))
         return [names.index(n) for n in model.output_names]
 
-    def batched_fn(f, n: int, n_in: int):
+    def batched_fn(f, n: int, n_in: int, chunked: bool):
         vf = jax.vmap(f, in_axes=(None, 0))
-        if n <= chunk or n % chunk:
+        if not chunked or n <= chunk or n % chunk:
             return jax.jit(vf), 0
         steps = n // chunk
 
@@ -525,17 +537,26 @@ def _jax_worker(spec: dict, result_path: Path) -> int:
         y = np.asarray(y, dtype=np.float64)
         return y.reshape(len(y), -1)
 
-    def time_batched(fis_id, label, eng, model, sizes, X, agree_n, keep_key):
-        """Time jit(vmap(f)) over the sizes; keep the first agree_n outputs of one run."""
-        f = fuzzy.make_inference(eng)
+    def time_batched(fis_id, label, eng, model, sizes, X, agree_n, keep_key, chunked=(),
+                     centroid="grid"):
+        """Time jit(vmap(f)) at ``sizes`` and jit(lax.map(vmap(f))) over chunks at
+        ``chunked``; keep the first agree_n outputs of the first run that has them.
+        ``centroid`` is make_inference's centroid method ("grid" or "levels")."""
+        try:
+            f = fuzzy.make_inference(eng, centroid=centroid)
+        except TypeError:  # older engine without the option
+            f = fuzzy.make_inference(eng)
         params = cast(eng.params)
         cols, order = columns(eng, model), out_order(eng, model)
         kept = False
-        mode = f"batched jit(vmap) {label}".rstrip()
-        for n in tqdm(sizes, desc=f"ds_jax {dtype_name} {fis_id} {label}", file=sys.stderr,
-                      leave=False):
+        configs = [(int(n), False) for n in sizes] + [(int(n), True) for n in chunked]
+        for n, want_chunks in tqdm(configs, desc=f"ds_jax {dtype_name} {fis_id} {label}",
+                                   file=sys.stderr, leave=False):
             with guard(f"{fis_id} {label} batched N={n}"):
-                fn, used_chunk = batched_fn(f, n, len(cols))
+                fn, used_chunk = batched_fn(f, n, len(cols), want_chunks)
+                how = f"jit(lax.map(vmap), chunk {fmt_count(used_chunk)})" if used_chunk \
+                    else "jit(vmap)"
+                mode = f"batched {label}{': ' if label else ''}{how}"
                 xj = jax.device_put(jnp.asarray(X[:n][:, cols], dtype=dtype))
                 holder = {}
 
@@ -543,9 +564,7 @@ def _jax_worker(spec: dict, result_path: Path) -> int:
                     holder["y"] = fn(params, xj).block_until_ready()
 
                 timing = time_repeated(call, repeats)
-                note = f"lax.map over chunks of {used_chunk:.0e}" if used_chunk else ""
-                result["rows"].append(make_row(fis_id, "ds_jax", mode, dtype_name, n, timing,
-                                               note))
+                result["rows"].append(make_row(fis_id, "ds_jax", mode, dtype_name, n, timing))
                 if not kept and n >= agree_n:
                     result["outputs"][keep_key] = as2d(holder["y"][:agree_n])[:, order].tolist()
                     kept = True
@@ -563,8 +582,11 @@ def _jax_worker(spec: dict, result_path: Path) -> int:
         meta["engine_type"] = type(eng).__name__
         meta["params_leaves"] = [f"{tuple(np.shape(a))}:{np.asarray(a).dtype}"
                                  for a in jax.tree.leaves(eng.params)]
-        f, params = time_batched(BENCH_ID, "Centroid", eng, model, bench["sizes"], X,
-                                 bench["agree_n"], f"{BENCH_ID}/Centroid")
+        time_batched(BENCH_ID, "Centroid levels", eng, model, bench["sizes"], X,
+                     bench["agree_n"], f"{BENCH_ID}/Centroid", bench["chunked"],
+                     centroid="levels")
+        f, params = time_batched(BENCH_ID, "Centroid grid", eng, model, bench["sizes"][-2:],
+                                 X, bench["agree_n"], f"{BENCH_ID}/Centroid-grid")
     if g.failed:
         return 3
 
@@ -579,7 +601,7 @@ def _jax_worker(spec: dict, result_path: Path) -> int:
         else:
             time_batched(BENCH_ID, "ExactCentroid", eng_x, model, bench["exact_sizes"], X,
                          min(bench["agree_n"], max(bench["exact_sizes"])),
-                         f"{BENCH_ID}/ExactCentroid")
+                         f"{BENCH_ID}/ExactCentroid", bench.get("exact_chunked", ()))
 
     # ---- single-sample calls of jit(f) ----------------------------------------------------
     ns = int(bench.get("single_n") or 0)
@@ -634,8 +656,10 @@ def _jax_worker(spec: dict, result_path: Path) -> int:
             tmodel = load_fll_model(Path(item["path"]))
             tx = make_inputs(tmodel, item["n"], item["seed"])
             teng = fuzzy.load_fll(item["path"])
-            time_batched(item["id"], "", teng, tmodel, [item["n"]], tx, item["agree_n"],
-                         f"{item['id']}/Centroid")
+            big = item["n"] > chunk
+            time_batched(item["id"], "", teng, tmodel, [] if big else [item["n"]], tx,
+                         item["agree_n"], f"{item['id']}/Centroid", [item["n"]] if big else [],
+                         centroid="levels")
     save()
     return 0
 
@@ -702,37 +726,49 @@ def _sweep(jax, jnp, np_, f, params, eng, model, X, sweep, dtype, dtype_name, ch
 
 @dataclass
 class Plan:
+    """What one run measures. ``*_plain``: jit(vmap) over the whole batch; ``*_chunked``:
+    jit(lax.map(vmap)) over chunks of ``chunk`` samples (bounded memory)."""
+
     tag: str
-    ds32: list[int]
-    ds64: list[int]
-    exact: list[int]
-    single_n: int
-    evaluate_n: int
-    sweep: tuple[int, int] | None
-    thesis_ds_n: int
-    thesis_fl_n: int
-    fl_batched_n: int
-    fl_single_n: int
-    sk_batched_n: int
-    sk_single_n: int
-    simpful_n: int
-    numpy_ref_n: int
-    agree_n: int
+    ds32_plain: list[int]
+    ds32_chunked: list[int]
+    ds64_plain: list[int]
+    ds64_chunked: list[int]
+    exact32: list[int]
+    exact64: list[int]
     chunk: int
-    peers: bool
+    single_n: int = 200
+    evaluate_n: int = 0
+    sweep: tuple[int, int] | None = (1000, 1000)
+    thesis_ds_n: int = 0
+    thesis_fl_n: int = 0
+    thesis_f64: bool = True
+    fl_batched_n: int = 0
+    fl_single_n: int = 0
+    sk_batched_n: int = 0
+    sk_single_n: int = 0
+    simpful_n: int = 0
+    numpy_ref_n: int = 0
+    agree_n: int = 10**4
+    peers: bool = True
 
 
 def make_plan(args) -> Plan:
     if args.gpu:
-        p = Plan("gpu", [10**4, 10**5, 10**6, 10**7], [10**6], [10**6], 200, 10**6,
-                 (1000, 1000), 10**6, 0, 0, 0, 0, 0, 0, 10**4, 10**4, 10**6, False)
+        p = Plan("gpu", [10**4, 10**5, 10**6], [10**7], [10**6], [], [10**6], [10**6],
+                 chunk=10**6, evaluate_n=10**6, thesis_ds_n=10**6, numpy_ref_n=10**4,
+                 peers=False)
     elif args.quick:
-        p = Plan("cpu", [10**3, 10**4], [10**3], [10**3], 20, 10**3, (100, 100), 10**3, 100,
-                 200, 5, 20, 2, 2, 200, 200, 10**5, True)
+        p = Plan("cpu", [10**3], [10**4], [10**3], [], [], [10**3], chunk=10**3, single_n=20,
+                 evaluate_n=10**3, sweep=(100, 100), thesis_ds_n=10**3, thesis_fl_n=100,
+                 thesis_f64=False, fl_batched_n=200, fl_single_n=5, sk_batched_n=20,
+                 sk_single_n=2, simpful_n=2, numpy_ref_n=200, agree_n=200)
     else:
-        p = Plan("cpu", [10**3, 10**4, 10**5, 10**6], [10**3, 10**4, 10**5, 10**6], [10**5],
-                 200, 10**5, (1000, 1000), 10**5, 2000, 10**4, 200, 2000, 20, 20, 10**4,
-                 10**4, 10**5, True)
+        p = Plan("cpu", [10**3, 10**4, 10**5], [10**5, 10**6], [10**3, 10**4, 10**5], [10**6],
+                 [10**4], [10**4], chunk=10**3, single_n=200, evaluate_n=10**5,
+                 thesis_ds_n=10**5, thesis_fl_n=2000, fl_batched_n=10**4, fl_single_n=100,
+                 sk_batched_n=500, sk_single_n=10, simpful_n=10, numpy_ref_n=2000,
+                 agree_n=10**4)
     if args.chunk:
         p.chunk = args.chunk
     return p
@@ -779,7 +815,6 @@ def run_peers(plan: Plan, model: FllEngine, X: np.ndarray, repeats: int, thesis:
 
         return call, got
 
-    configs = []
     eng_b = fl_engine(BENCH_PATH)
     eng_s = fl_engine(BENCH_PATH)
 
@@ -813,10 +848,17 @@ def run_peers(plan: Plan, model: FllEngine, X: np.ndarray, repeats: int, thesis:
                              t, "hand-written numpy, chunks of 2000"))
         outputs["numpy/reference"] = holder["y"]
 
+    sk_cache: dict = {}
+
+    def sk_system():  # building the 80-rule ControlSystem takes ~10 s: do it once
+        if "cs" not in sk_cache:
+            sk_cache["cs"] = skfuzzy_system(model)
+        return sk_cache["cs"]
+
     def c_sk_batched():
         from skfuzzy import control as ctrl
 
-        sim = ctrl.ControlSystemSimulation(skfuzzy_system(model))
+        sim = ctrl.ControlSystemSimulation(sk_system())
         n = plan.sk_batched_n
         holder = {}
 
@@ -831,7 +873,7 @@ def run_peers(plan: Plan, model: FllEngine, X: np.ndarray, repeats: int, thesis:
     def c_sk_single():
         from skfuzzy import control as ctrl
 
-        sim = ctrl.ControlSystemSimulation(skfuzzy_system(model))
+        sim = ctrl.ControlSystemSimulation(sk_system())
         call, got = single_runner(lambda xb: skfuzzy_single(sim, xb, ins, outs),
                                   plan.sk_single_n)
         t = time_repeated(call, repeats)
@@ -848,14 +890,17 @@ def run_peers(plan: Plan, model: FllEngine, X: np.ndarray, repeats: int, thesis:
                              plan.simpful_n, t, f"Mamdani_inference(subdivisions={res})"))
         outputs["simpful/single"] = got
 
-    configs = [("pyfuzzylite batched", c_fl_batched), ("pyfuzzylite single", c_fl_single),
-               ("numpy reference", c_numpy_ref), ("scikit-fuzzy batched", c_sk_batched),
-               ("scikit-fuzzy single", c_sk_single)]
-    if have_simpful:
+    configs = [(n, fn) for n, fn, size in (
+        ("pyfuzzylite batched", c_fl_batched, plan.fl_batched_n),
+        ("pyfuzzylite single", c_fl_single, plan.fl_single_n),
+        ("numpy reference", c_numpy_ref, plan.numpy_ref_n),
+        ("scikit-fuzzy batched", c_sk_batched, plan.sk_batched_n),
+        ("scikit-fuzzy single", c_sk_single, plan.sk_single_n)) if size]
+    if have_simpful and plan.simpful_n:
         configs.append(("simpful single", c_simpful))
-    else:
+    elif not have_simpful:
         notes.append("simpful not installed: skipped (`pip install simpful` to include it).")
-    for item in thesis:
+    for item in thesis if plan.thesis_fl_n else []:
         def c_thesis(item=item):
             tmodel = load_fll_model(Path(item["path"]))
             tx = make_inputs(tmodel, item["fl_n"], item["seed"])
@@ -904,8 +949,8 @@ def build_report(args, plan: Plan, model: FllEngine, rows: list, outputs: dict, 
     for r in rows:
         ratio = (r["throughput"] / fl_rate[r["fis"]]) if r["throughput"] and r["fis"] in fl_rate \
             else None
-        table.append([r["fis"], r["engine"], r["mode"], r["dtype"], f"{r['per_call']:.0e}"
-                      if r["per_call"] >= 1000 else r["per_call"], fmt_seconds(r["first_s"]),
+        table.append([r["fis"], r["engine"], r["mode"], r["dtype"], fmt_count(r["per_call"]),
+                      fmt_seconds(r["first_s"]),
                       fmt_seconds(r["median_s"]), fmt_rate(r["throughput"]),
                       fmt_num(ratio) if ratio else "-", r["note"]])
 
@@ -914,9 +959,9 @@ def build_report(args, plan: Plan, model: FllEngine, rows: list, outputs: dict, 
     ref_name = "pyfuzzylite batched" if ref_key == "pyfuzzylite/batched" else "numpy reference"
     agree = []
 
-    def add(label, key, target=None, ref=ref_key, rname=ref_name):
+    def add(label, key, target=None, ref=ref_key, rname=ref_name, planned=True):
         if key not in outputs or ref not in outputs:
-            if target is not None:
+            if target is not None and planned:
                 agree.append([label, rname, "-", "-", "-", "-", f"<= {target:g}",
                               "n/a (not measured)"])
             return
@@ -929,8 +974,10 @@ def build_report(args, plan: Plan, model: FllEngine, rows: list, outputs: dict, 
                       c["nan_mismatch"], f"<= {target:g}" if target is not None else "report",
                       verdict or "-"])
 
-    add("ds_jax float64 Centroid 1000", "ds64/Centroid", AGREE_TOL_F64)
-    add("ds_jax float32 Centroid 1000", "ds32/Centroid")
+    add("ds_jax float64 Centroid 1000 (levels)", "ds64/Centroid", AGREE_TOL_F64)
+    add("ds_jax float32 Centroid 1000 (levels)", "ds32/Centroid")
+    add("ds_jax float64 Centroid 1000 (grid)", "ds64/Centroid-grid", AGREE_TOL_F64)
+    add("ds_jax float32 Centroid 1000 (grid)", "ds32/Centroid-grid")
     add("ds_jax float64 single jit(f)", "ds64/single")
     add("ds_jax float32 single jit(f)", "ds32/single")
     add("ds_jax float64 ExactCentroid (resolution error)", "ds64/ExactCentroid")
@@ -951,7 +998,7 @@ def build_report(args, plan: Plan, model: FllEngine, rows: list, outputs: dict, 
     for t in thesis:
         tref = f"{t['id']}/pyfuzzylite"
         add(f"{t['id']}: ds_jax float64", f"{t['id']}/ds64", AGREE_TOL_F64, ref=tref,
-            rname="pyfuzzylite batched")
+            rname="pyfuzzylite batched", planned=plan.thesis_f64 and plan.peers)
         add(f"{t['id']}: ds_jax float32", f"{t['id']}/ds32", ref=tref,
             rname="pyfuzzylite batched")
     agree_headers = ["compared", "against", "N", "max |d|", "mean |d|", "nan mismatch",
@@ -961,19 +1008,20 @@ def build_report(args, plan: Plan, model: FllEngine, rows: list, outputs: dict, 
     meta32 = workers.get("float32", {}).get("meta", {})
     backend = meta32.get("backend", "?")
     best32 = [r for r in rows if r["engine"] == "ds_jax" and r["fis"] == BENCH_ID
-              and r["dtype"] == "float32" and r["mode"] == "batched jit(vmap) Centroid"
+              and r["dtype"] == "float32" and r["mode"].startswith("batched Centroid")
               and r["throughput"]]
     best = max(best32, key=lambda r: r["throughput"]) if best32 else None
     targets = []
     if best and BENCH_ID in fl_rate and not args.gpu:
         ratio = best["throughput"] / fl_rate[BENCH_ID]
         eq = [r for r in best32 if r["n"] == plan.fl_batched_n]
-        eq_txt = (f"; at equal N={plan.fl_batched_n:.0e}: "
+        eq_txt = (f"; at equal N={fmt_count(plan.fl_batched_n)}: "
                   f"{eq[0]['throughput'] / fl_rate[BENCH_ID]:.0f}x") if eq else ""
         targets.append(["≥ 100× pyfuzzylite batched on the 2-core CPU (bench80, float32)",
                         (f"{ratio:.0f}x (ds_jax {fmt_rate(best['throughput'])}/s at "
-                         f"N={best['n']:.0e} vs pyfuzzylite {fmt_rate(fl_rate[BENCH_ID])}/s at "
-                         f"N={plan.fl_batched_n:.0e}{eq_txt}; {usable_cpus()} cores)"),
+                         f"N={fmt_count(best['n'])} vs pyfuzzylite "
+                         f"{fmt_rate(fl_rate[BENCH_ID])}/s at N={fmt_count(plan.fl_batched_n)}"
+                         f"{eq_txt}; {usable_cpus()} cores)"),
                         "PASS" if ratio >= CPU_TARGET_RATIO else "FAIL"])
     else:
         targets.append(["≥ 100× pyfuzzylite batched on the 2-core CPU (bench80, float32)",
@@ -984,7 +1032,7 @@ def build_report(args, plan: Plan, model: FllEngine, rows: list, outputs: dict, 
         if "H100" not in kind:
             verdict += f" (measured on {kind}, not an H100)"
         targets.append(["≥ 3e8 inferences/s float32 on an H100 (bench80)",
-                        f"{fmt_rate(best['throughput'])}/s at N={best['n']:.0e} on {kind}",
+                        f"{fmt_rate(best['throughput'])}/s at N={fmt_count(best['n'])} on {kind}",
                         verdict])
     else:
         why = "no GPU in this run" if not args.gpu else f"JAX backend is {backend}, not gpu"
@@ -1011,12 +1059,17 @@ def build_report(args, plan: Plan, model: FllEngine, rows: list, outputs: dict, 
                 f"{fmt_num(s['mean_std_over_sets'])}.")
     if not thesis:
         notes.append(f"Thesis controllers: no *.fll in {_rel(args.thesis_dir)}; skipped.")
+    srcs = {w.get("meta", {}).get("ds_jax_src") for w in workers.values()} - {None}
+    if len(srcs) > 1:
+        notes.append(f"ds_jax sources changed between the workers (sha1 {sorted(srcs)}): the "
+                     f"float32 and float64 rows measure different engine versions.")
 
     versions = {
         "python": sys.version.split()[0], "numpy": np.__version__,
         "jax": meta32.get("jax") or package_version("jax"),
         "jaxlib": meta32.get("jaxlib") or package_version("jaxlib"),
-        "ds_jax": meta32.get("ds_jax") or "n/a",
+        "ds_jax": (f"{meta32['ds_jax']} (sources sha1 {meta32.get('ds_jax_src')})"
+                   if meta32.get("ds_jax") else "n/a"),
         "pyfuzzylite": package_version("pyfuzzylite"),
         "scikit-fuzzy": package_version("scikit-fuzzy"), "simpful": package_version("simpful"),
     }
@@ -1088,6 +1141,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="ds_jax batch chunk for lax.map (default 1e5 CPU, 1e6 GPU)")
     ap.add_argument("--seed", type=int, default=20210)
     ap.add_argument("--worker-timeout", type=float, default=1500.0)
+    ap.add_argument("--wait-quiet", type=float, default=0.0, metavar="SECONDS",
+                    help="before measuring, wait up to SECONDS for the 1-minute load average "
+                         "to drop below 0.5 x usable cores (shared machines)")
     ap.add_argument("--json", default=None, help="also dump raw rows/checks to this JSON file")
     # internal
     ap.add_argument("--worker", choices=["ds_jax"], help=argparse.SUPPRESS)
@@ -1101,7 +1157,15 @@ def main(argv: list[str] | None = None) -> int:
         spec["dtype"] = args.dtype
         return _jax_worker(spec, Path(args.result))
 
+    if args.wait_quiet > 0:
+        limit = 0.5 * usable_cpus()
+        deadline = time.monotonic() + args.wait_quiet
+        while os.getloadavg()[0] > limit and time.monotonic() < deadline:
+            print(f"[fuzzy_bench] load {os.getloadavg()[0]:.2f} > {limit:.2f}: waiting",
+                  file=sys.stderr)
+            time.sleep(15)
     t_start = time.perf_counter()
+    load_start = os.getloadavg()
     BENCH_PATH = Path(args.fis).resolve()
     plan = make_plan(args)
     model = load_fll_model(BENCH_PATH)
@@ -1112,7 +1176,8 @@ def main(argv: list[str] | None = None) -> int:
                "n": plan.thesis_ds_n, "fl_n": plan.thesis_fl_n,
                "agree_n": min(plan.thesis_ds_n, plan.thesis_fl_n or plan.agree_n)}
               for p in thesis_files]
-    n_max = max(plan.ds32 + plan.ds64 + plan.exact + [plan.fl_batched_n, plan.numpy_ref_n,
+    n_max = max(plan.ds32_plain + plan.ds32_chunked + plan.ds64_plain + plan.ds64_chunked
+                + plan.exact32 + plan.exact64 + [plan.fl_batched_n, plan.numpy_ref_n,
                                                        plan.sk_batched_n, plan.evaluate_n,
                                                        (args.repeats + 1) * plan.single_n,
                                                        (plan.sweep or (0, 0))[1]])
@@ -1128,15 +1193,18 @@ def main(argv: list[str] | None = None) -> int:
                           "agree_n": plan.agree_n, "single_n": plan.single_n,
                           "evaluate_n": plan.evaluate_n}}
         specs = {
-            "float32": dict(base, bench=dict(base["bench"], sizes=plan.ds32,
-                                             exact_sizes=plan.exact),
+            "float32": dict(base, bench=dict(base["bench"], sizes=plan.ds32_plain,
+                                             chunked=plan.ds32_chunked,
+                                             exact_sizes=plan.exact32),
                             sweep={"sets": plan.sweep[0], "inputs": plan.sweep[1],
                                    "seed": args.seed + 1} if plan.sweep else None,
                             thesis=thesis),
-            "float64": dict(base, bench=dict(base["bench"], sizes=plan.ds64,
-                                             exact_sizes=plan.exact, evaluate_n=0),
+            "float64": dict(base, bench=dict(base["bench"], sizes=plan.ds64_plain,
+                                             chunked=plan.ds64_chunked,
+                                             exact_sizes=plan.exact64, evaluate_n=0),
                             sweep=None,
-                            thesis=[dict(t, n=t["agree_n"]) for t in thesis]),
+                            thesis=[dict(t, n=t["agree_n"]) for t in thesis]
+                            if plan.thesis_f64 else []),
         }
         with tempfile.TemporaryDirectory(prefix="fuzzy_bench_") as tmp:
             for dt in ("float32", "float64"):
@@ -1169,9 +1237,19 @@ def main(argv: list[str] | None = None) -> int:
         notes.append("--gpu: peers skipped; agreement is against this script's numpy reference.")
 
     if thesis:
-        notes.append(f"Thesis controllers ({len(thesis)} in {_rel(thesis_dir)}): ds_jax float32 "
-                     f"N={plan.thesis_ds_n:.0e}, pyfuzzylite batched N={plan.thesis_fl_n}; "
-                     f"float64 worker evaluates N={thesis[0]['agree_n']} for agreement.")
+        notes.append(
+            f"Thesis controllers ({len(thesis)} in {_rel(thesis_dir)}): ds_jax float32 "
+            f"N={fmt_count(plan.thesis_ds_n)}"
+            + (f", pyfuzzylite batched N={plan.thesis_fl_n}" if plan.peers else "")
+            + (f"; the float64 worker evaluates N={thesis[0]['agree_n']} for the agreement table."
+               if plan.thesis_f64 and not args.peers_only else "."))
+    load_end = os.getloadavg()
+    busy = load_start[0] > 0.5 * usable_cpus()  # at the end the load includes this run
+    notes.append(f"Load average (1/5/15 min) at start {load_start[0]:.2f}/{load_start[1]:.2f}/"
+                 f"{load_start[2]:.2f}, at end {load_end[0]:.2f}/{load_end[1]:.2f}/"
+                 f"{load_end[2]:.2f} on {usable_cpus()} usable cores"
+                 + ("; other processes shared the CPU, so absolute timings are pessimistic "
+                    "and noisy (ratios within the run are less affected)." if busy else "."))
 
     elapsed = time.perf_counter() - t_start
     plain, md = build_report(args, plan, model, rows, outputs, workers, notes, errors, thesis,

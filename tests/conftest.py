@@ -7,7 +7,12 @@ broadcasting bugs surface. Tests that need ../shared/data skip when it is absent
 import os
 import pathlib
 
-import jax
+# XLA's CPU backend optimisations cost most of the suite's compile time and change
+# results only at rounding level (checked: reproduce grids agree to 3e-14); tests run
+# hundreds of small compiles, so they use level 0. Benchmarks never set this.
+os.environ.setdefault("XLA_FLAGS", "--xla_backend_optimization_level=0")
+
+import jax  # noqa: E402
 import pytest
 
 jax.config.update("jax_enable_x64", True)

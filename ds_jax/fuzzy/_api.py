@@ -216,12 +216,27 @@ def _single(structure: Structure):
     return jax.jit(f)
 
 
-def make_inference(engine: Engine):
+CENTROID_METHODS = ("grid", "levels")
+LEVELS_MIN_BATCH = 2048
+
+
+def _with_method(engine: Engine, centroid: str) -> Structure:
+    if centroid not in CENTROID_METHODS:
+        raise ValueError(f"centroid must be one of {CENTROID_METHODS}, got {centroid!r}")
+    return dataclasses.replace(engine.structure, centroid_method=centroid)
+
+
+def make_inference(engine: Engine, centroid: str = "grid"):
     """The jitted single-sample function ``f(params, x) -> y`` of a fresh engine.
 
     ``x``: (n_inputs,) in the order of ``engine.input_names``; ``y``: (n_outputs,).
     Pure and stateless (``lock-previous`` has no previous value), so it composes with
     ``jax.vmap`` (batches, parameter sweeps) and ``jax.grad``.
+
+    ``centroid="levels"`` computes Mamdani centroids (Minimum implication, Maximum
+    aggregation) from level-set tables built once per parameter set: several times
+    faster for large batches that share one parameter set, slower for single calls and
+    per-sample parameter sweeps (docs/fuzzy.md). Results are the same grid sum.
 
     Example:
         >>> import jax
@@ -229,7 +244,7 @@ def make_inference(engine: Engine):
         >>> batched = jax.jit(jax.vmap(f, in_axes=(None, 0)))          # doctest: +SKIP
     """
     _check_engine(engine)
-    return _single(engine.structure)
+    return _single(_with_method(engine, centroid))
 
 
 @functools.lru_cache(maxsize=256)
@@ -307,7 +322,8 @@ def evaluate(engine: Engine, inputs, params: EngineParams | None = None, *,
                          "defaults there: pass nan_policy='propagate' to get that")
     dtype = dtype or _default_dtype()
     p = cast_params(params if params is not None else engine.params, dtype)
-    fn = _batched(engine.structure, engine.sequential)
+    method = "levels" if xs.shape[0] >= LEVELS_MIN_BATCH else "grid"
+    fn = _batched(_with_method(engine, method), engine.sequential)
     if xs.shape[0] == 0:
         return np.zeros((0, len(engine.output_names)))
     return np.asarray(fn(p, jnp.asarray(xs, dtype)))

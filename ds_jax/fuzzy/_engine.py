@@ -239,7 +239,8 @@ def step(structure: Structure, params: EngineParams, state: State, x):
             continue
         chs = chunks[o]
         if chs and var.defuzzifier is not None:
-            result, valid = _defuzzify(var, op, chs, env, xin, n_in, dtype)
+            result, valid = _defuzzify(var, op, chs, env, xin, n_in, dtype,
+                                       S.centroid_method)
         else:
             result, valid = jnp.full((), jnp.nan, dtype), jnp.zeros((), bool)
         fallback = jnp.where(var.lock_previous & ~jnp.isnan(prev), prev, op.default)
@@ -394,7 +395,7 @@ def _aggregate_on(var: OutputVariable, op, chs, xs, env, xin, n_in):
     return acc
 
 
-def _defuzzify(var: OutputVariable, op, chs, env, xin, n_in, dtype):
+def _defuzzify(var: OutputVariable, op, chs, env, xin, n_in, dtype, method="grid"):
     """(result, valid) for one output from its activations."""
     fired_any = jnp.any(jnp.concatenate([c.fired for c in chs]))
     valid = fired_any
@@ -408,7 +409,7 @@ def _defuzzify(var: OutputVariable, op, chs, env, xin, n_in, dtype):
         res = var.resolution
         xs = _grid(op, res, dtype)
         finite = jnp.isfinite(lo + hi)
-        if name == "Centroid" and _level_path_ok(var, chs):
+        if name == "Centroid" and method == "levels" and _level_path_ok(var, chs):
             return jnp.where(finite, _centroid_by_levels(var, op, chs, xs), jnp.nan), valid
         mu = _aggregate_on(var, op, chs, xs, env, xin, n_in)
         if name == "Centroid":

@@ -127,6 +127,10 @@ class Structure:
             the last result), 6 for fuzzylite 6+.
         threshold: a rule fires only when its activation degree is >= this (fuzzylite's
             ``Op::isGt(degree, 0)`` with its 1e-6 tolerance).
+        centroid_method: how Centroid sums fuzzylite's grid: ``"grid"`` (aggregate on every
+            grid point; cheapest per parameter set) or ``"levels"`` (level-set tables built
+            once per parameter set, then O(n log resolution) per inference; fastest for
+            large batches sharing one parameter set). Same sum, other order.
     """
 
     name: str
@@ -136,6 +140,7 @@ class Structure:
     dialect: int = 6
     description: str = ""
     threshold: float = 1e-6
+    centroid_method: str = "grid"
 
 
 class VariableParams(NamedTuple):
