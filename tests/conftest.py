@@ -12,7 +12,7 @@ import pathlib
 # hundreds of small compiles, so they use level 0. Benchmarks never set this.
 os.environ.setdefault("XLA_FLAGS", "--xla_backend_optimization_level=0")
 
-import jax  # noqa: E402
+import jax
 import pytest
 
 jax.config.update("jax_enable_x64", True)

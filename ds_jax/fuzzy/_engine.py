@@ -22,7 +22,6 @@ from ._norms import HEDGES, snorm, tnorm
 from ._ops import bound, safe_div
 from ._structure import (
     EngineParams,
-    Operator,
     OutputVariable,
     Proposition,
     Structure,
@@ -68,7 +67,8 @@ def _term_value(term, p, x, env, n_inputs, xin):
         return term.expr({**env, "x": x})
     if term.kind == "Linear":
         return _linear(p, xin, n_inputs)
-    return jnp.where(jnp.isnan(x), jnp.nan, _terms.KINDS[term.kind].membership(p, x))
+    mu = _terms.KINDS[term.kind].membership(p, x)
+    return mu if term.kind == "Constant" else jnp.where(jnp.isnan(x), jnp.nan, mu)
 
 
 def _linear(p, xin, n_inputs):
@@ -573,7 +573,7 @@ def _maximum_defuzzifier(name, mu, xs, lo, hi):
         return (ymax2, xs2, xl2, same2), None
 
     init = (z - 1.0, lo + z, hi + z, jnp.zeros((), bool))
-    (ymax, xsm, xlg, _), _ = jax.lax.scan(body, init, (xs, mu))
+    (_ymax, xsm, xlg, _), _ = jax.lax.scan(body, init, (xs, mu))
     if name == "SmallestOfMaximum":
         return xsm
     if name == "LargestOfMaximum":
@@ -646,8 +646,8 @@ def _exact_centroid(var: OutputVariable, op, chs, env, xin, n_in, dtype):
     x1, x2 = a + h / 3, a + 2 * h / 3
     g1 = jnp.stack([g(i, x1) for i in range(len(used))])  # (n, m)
     g2 = jnp.stack([g(i, x2) for i in range(len(used))])
-    slope = safe_div(g2 - g1, h / 3)
-    icpt = g1 - slope * x1
+    slope = safe_div(g2 - g1, (h / 3)[None, :])
+    icpt = g1 - slope * x1[None, :]
     n = len(used)
     pts = [a[None], b[None]]
     for i in range(n):

@@ -36,6 +36,8 @@ MAX_TERMS = 10_000
 MAX_RULES = 100_000
 MAX_RESOLUTION = 10_000_000
 MAX_TEXT = 50_000_000
+MAX_PROPOSITIONS = 256  # per rule
+MAX_PARENS = 100
 
 _DEFUZZ = ("Centroid", "Bisector", "MeanOfMaximum", "SmallestOfMaximum", "LargestOfMaximum",
            "WeightedAverage", "WeightedSum", "ExactCentroid", "CenterAverage")
@@ -296,6 +298,7 @@ class _RuleParser:
     def __init__(self, text, ln, inputs, outputs):
         self.toks = _tokens(text)
         self.i = 0
+        self.n_props = 0
         self.ln = ln
         self.inputs = {v.name: k for k, v in enumerate(inputs)}
         self.outputs = {v.name: k for k, v in enumerate(outputs)}
@@ -332,29 +335,32 @@ class _RuleParser:
                 raise FllError("expected 'and' or 'with' in the consequent", self.ln, t)
         return ante, tuple(cons), weight
 
-    def or_expr(self):
-        node = self.and_expr()
+    def or_expr(self, depth=0):
+        node = self.and_expr(depth)
         while self.peek() == "or":
             self.i += 1
-            node = Operator("or", node, self.and_expr())
+            node = Operator("or", node, self.and_expr(depth))
         return node
 
-    def and_expr(self):
-        node = self.atom()
+    def and_expr(self, depth):
+        node = self.atom(depth)
         while self.peek() == "and":
             self.i += 1
-            node = Operator("and", node, self.atom())
+            node = Operator("and", node, self.atom(depth))
         return node
 
-    def atom(self, depth=0):
+    def atom(self, depth):
         t = self.take("a proposition")
         if t == "(":
-            if depth > 100:
-                raise FllError("parentheses nested too deeply", self.ln, t)
-            node = self.or_expr()
+            if depth >= MAX_PARENS:
+                raise FllError(f"parentheses nested deeper than {MAX_PARENS}", self.ln, t)
+            node = self.or_expr(depth + 1)
             if self.take("')'") != ")":
                 raise FllError("expected ')'", self.ln, self.toks[self.i - 1])
             return node
+        self.n_props += 1
+        if self.n_props > MAX_PROPOSITIONS:
+            raise FllError(f"more than {MAX_PROPOSITIONS} propositions in one rule", self.ln, t)
         if t in self.inputs:
             out, var, vobj = False, self.inputs[t], self.ivars[self.inputs[t]]
         elif t in self.outputs:
@@ -412,7 +418,7 @@ def _build(name, description, inputs, outputs, blocks, dialect, default_resoluti
             seen.add(v.name)
     both = {v.name for v in inputs} & {v.name for v in outputs}
     if both:
-        raise FllError("a name is both an input and an output", None, sorted(both)[0])
+        raise FllError("a name is both an input and an output", None, min(both))
     in_vars, in_params = [], []
     for v in inputs:
         in_vars.append(InputVariable(v.name, tuple(t for t, _ in v.terms), v.enabled,
@@ -483,7 +489,7 @@ def format_fll(structure: Structure, params: EngineParams, dialect: int | None =
     """FLL text of an engine (fuzzylite 6 dialect unless ``dialect=5``), full precision."""
     S, P = structure, params
     d = dialect or 6
-    b = lambda v: "true" if v else "false"  # noqa: E731
+    b = lambda v: "true" if v else "false"
     lines = [f"Engine: {S.name}"]
     if S.description:
         lines.append(f"description: {S.description}")

@@ -55,7 +55,7 @@ SNORMS: dict[str, Callable] = {
     "EinsteinSum": lambda a, b: (a + b) / (1.0 + a * b),
     "HamacherSum": _hamacher_sum,
     "NilpotentMaximum": _nilpotent_maximum,
-    "NormalizedSum": lambda a, b: (a + b) / jnp.maximum(1.0, jnp.maximum(a, b)),
+    "NormalizedSum": lambda a, b: (a + b) / jnp.maximum(1.0, a + b),
     "UnboundedSum": lambda a, b: a + b,
 }
 """fuzzylite's S-norms by name: disjunction and aggregation operators."""

@@ -11,7 +11,7 @@ output defaults and rule weights. They are what ``vmap`` sweeps and ``grad`` tun
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, NamedTuple, Union
+from typing import Any, NamedTuple
 
 import jax
 import numpy as np
@@ -83,11 +83,11 @@ class Operator:
     """``left and right`` or ``left or right`` in an antecedent."""
 
     op: str  # "and" | "or"
-    left: "Antecedent"
-    right: "Antecedent"
+    left: Antecedent
+    right: Antecedent
 
 
-Antecedent = Union[Proposition, Operator]
+Antecedent = Proposition | Operator
 
 
 @dataclasses.dataclass(frozen=True)
@@ -101,9 +101,9 @@ class Conclusion:
 
 @dataclasses.dataclass(frozen=True)
 class Rule:
-    text: str
-    antecedent: Antecedent
-    consequents: tuple[Conclusion, ...]
+    text: str = dataclasses.field(compare=False)  # as written; not part of identity
+    antecedent: Antecedent = None
+    consequents: tuple[Conclusion, ...] = ()
 
 
 @dataclasses.dataclass(frozen=True)

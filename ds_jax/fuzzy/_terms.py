@@ -48,6 +48,19 @@ def _h(p):
     return p[-1]
 
 
+def _div(num, den):
+    """IEEE ``num / den`` (x/0 = +-inf, 0/0 = NaN, as fuzzylite's C++) with a gradient-safe
+    denominator, so degenerate terms (zero width) give fuzzylite's values."""
+    ok = den != 0
+    q = num / jnp.where(ok, den, 1.0)
+    return jnp.where(ok, q, jnp.where(num == 0, jnp.nan, jnp.sign(num) * jnp.inf))
+
+
+def _w(p, w):
+    """Tsukamoto degree relative to the term's height (fuzzylite 7)."""
+    return w / p[-1]
+
+
 def _triangle(p, x):  # fuzzylite Triangle
     a, b, c = p[0], p[1], p[2]
     left = jnp.where(a == -jnp.inf, 1.0, safe_div(x - a, b - a))
@@ -83,27 +96,32 @@ def _ramp(p, x):
 
 
 def _ramp_inv(p, w, lo, hi):
-    return p[0] + w * (p[1] - p[0])
+    return p[0] + _w(p, w) * (p[1] - p[0])
 
 
 def _gaussian(p, x):
     m, s = p[0], p[1]
-    return _h(p) * jnp.exp(safe_div(-((x - m) ** 2), 2.0 * s * s))
+    return _h(p) * jnp.exp(_div(-((x - m) ** 2), 2.0 * s * s))
 
 
 def _gaussian_product(p, x):
     ma, sa, mb, sb = p[0], p[1], p[2], p[3]
-    a = jnp.where(is_lt(x, ma), jnp.exp(safe_div(-((x - ma) ** 2), 2.0 * sa * sa)), 1.0)
-    b = jnp.where(is_gt(x, mb), jnp.exp(safe_div(-((x - mb) ** 2), 2.0 * sb * sb)), 1.0)
+    a = jnp.where(is_lt(x, ma), jnp.exp(_div(-((x - ma) ** 2), 2.0 * sa * sa)), 1.0)
+    b = jnp.where(is_gt(x, mb), jnp.exp(_div(-((x - mb) ** 2), 2.0 * sb * sb)), 1.0)
     return _h(p) * a * b
 
 
 def _bell(p, x):
     c, w, s = p[0], p[1], p[2]
-    z = jnp.abs(safe_div(x - c, w))
-    # |z|^(2s) written as exp(2s log z) with a guard at z = 0 (grad-safe)
-    zpos = jnp.where(z > 0, z, 1.0)
-    pw = jnp.where(z > 0, jnp.exp(2.0 * s * jnp.log(zpos)), jnp.where(s > 0, 0.0, 1.0))
+    z = jnp.abs(_div(x - c, w))
+    # |z|^(2s) written as exp(2s log z) with guards at z = 0 and z = inf (grad-safe);
+    # pow(0, 2s) is 0, 1 or inf for s > 0, = 0, < 0 as in C
+    ok = (z > 0) & jnp.isfinite(z)
+    zpos = jnp.where(ok, z, 1.0)
+    at0 = jnp.where(s > 0, 0.0, jnp.where(s < 0, jnp.inf, 1.0))
+    atinf = jnp.where(s > 0, jnp.inf, jnp.where(s < 0, 0.0, 1.0))
+    pw = jnp.where(ok, jnp.exp(2.0 * s * jnp.log(zpos)),
+                   jnp.where(z == 0, at0, jnp.where(jnp.isnan(z), jnp.nan, atinf)))
     return _h(p) / (1.0 + pw)
 
 
@@ -117,7 +135,7 @@ def _sigmoid(p, x):
 
 def _sigmoid_inv(p, w, lo, hi):
     # z = inflection + ln(1/w - 1) / -slope  (fuzzylite 7; w = 1 or 0 give +-inf)
-    return p[0] + jnp.log(1.0 / w - 1.0) / -p[1]
+    return p[0] + jnp.log(1.0 / _w(p, w) - 1.0) / -p[1]
 
 
 def _sigmoid_difference(p, x):
@@ -161,13 +179,13 @@ def _sqrt0(v):
 
 
 def _sshape_inv(p, w, lo, hi):
-    s, e = p[0], p[1]
+    s, e, w = p[0], p[1], _w(p, w)
     d = e - s
     return jnp.where(w <= 0.5, s + d * _sqrt0(w / 2.0), e - d * _sqrt0((1.0 - w) / 2.0))
 
 
 def _zshape_inv(p, w, lo, hi):
-    s, e = p[0], p[1]
+    s, e, w = p[0], p[1], _w(p, w)
     d = e - s
     return jnp.where(w <= 0.5, e - d * _sqrt0(w / 2.0), s + d * _sqrt0((1.0 - w) / 2.0))
 
@@ -178,7 +196,7 @@ def _pishape(p, x):
 
 def _spike(p, x):
     c, w = p[0], p[1]
-    return _h(p) * jnp.exp(-jnp.abs(safe_div(10.0, w) * (x - c)))
+    return _h(p) * jnp.exp(-jnp.abs(_div(10.0, w) * (x - c)))
 
 
 def _cosine(p, x):
@@ -196,7 +214,7 @@ def _concave(p, x):
 
 
 def _concave_inv(p, w, lo, hi):
-    i, e = p[0], p[1]
+    i, e, w = p[0], p[1], _w(p, w)
     inc = 2.0 * e - i - (e - i) / w
     dec = (i - e) / w + 2.0 * e - i
     return jnp.where(is_le(i, e), inc, dec)
@@ -318,7 +336,8 @@ def membership(kind_name: str, p, x):
     if k.membership is None:
         raise ValueError(f"{kind_name} terms need the engine's inputs; use the engine")
     x = jnp.asarray(x)
-    return jnp.where(jnp.isnan(x), jnp.nan, k.membership(jnp.asarray(p), x))
+    mu = k.membership(jnp.asarray(p), x)
+    return mu if k.name == "Constant" else jnp.where(jnp.isnan(x), jnp.nan, mu)
 
 
 def center(kind_name: str, p):
