@@ -766,9 +766,9 @@ def make_plan(args) -> Plan:
     else:
         p = Plan("cpu", [10**3, 10**4, 10**5], [10**5, 10**6], [10**3, 10**4, 10**5], [10**6],
                  [10**4], [10**4], chunk=10**3, single_n=200, evaluate_n=10**5,
-                 thesis_ds_n=10**5, thesis_fl_n=2000, fl_batched_n=10**4, fl_single_n=100,
+                 thesis_ds_n=10**5, thesis_fl_n=2000, fl_batched_n=10**3, fl_single_n=100,
                  sk_batched_n=500, sk_single_n=10, simpful_n=10, numpy_ref_n=2000,
-                 agree_n=10**4)
+                 agree_n=10**3)
     if args.chunk:
         p.chunk = args.chunk
     return p

@@ -501,30 +501,43 @@ def _centroid_by_levels(var: OutputVariable, op, chs, xs):
     width = 1 << int(np.ceil(np.log2(res + 1)))
     pad = jnp.full((2 ** n, width - res), jnp.inf, xs.dtype)
     flat_m = jnp.concatenate([m_sorted, pad], axis=1).reshape(-1)
-    table = jnp.stack([pre_xm, pre_m, suf_x], axis=-1).reshape(-1, 3)  # (2^n (res+1), 3)
-    # per inference: rank the degrees (descending, ties by index) without a sort
-    ar = np.arange(n)
-    before = (w[None, :] > w[:, None]) | ((w[None, :] == w[:, None]) & (ar[None, :] < ar[:, None]))
-    rank = jnp.sum(before, axis=1)  # (n,)
-    onehot = rank[None, :] == ar[:, None]  # (k, t)
-    ws = jnp.sum(jnp.where(onehot, w[None, :], 0.0), axis=1)
-    nxt = jnp.concatenate([ws[1:], jnp.zeros((1,), ws.dtype)])
-    bits = jnp.asarray(1 << ar, jnp.int32)
-    masks = jnp.sum(jnp.where(rank[None, :] <= ar[:, None], bits[None, :], 0), axis=1)
-    # H_{A_k} at both ends of each level band, as one vector of 2n queries
-    q_mask = jnp.concatenate([masks, masks])
-    q_s = jnp.concatenate([ws, nxt])
-    lo_, hi_ = jnp.zeros_like(q_mask), jnp.full_like(q_mask, res)
-    for _ in range(int(np.ceil(np.log2(res + 1)))):  # lower bound: pos = #(m_A < s)
-        mid = (lo_ + hi_) // 2
-        go = (flat_m[q_mask * width + mid] < q_s) & (mid < hi_)
-        lo_ = jnp.where(go, mid + 1, lo_)
-        hi_ = jnp.where(go, hi_, mid)
-    pos = lo_
-    row = table[q_mask * (res + 1) + pos]  # (2n, 3)
-    num = row[:, 0] + q_s * row[:, 2]
-    den = row[:, 1] + q_s * (res - pos)
-    return (jnp.sum(num[:n]) - jnp.sum(num[n:])) / (jnp.sum(den[:n]) - jnp.sum(den[n:]))
+    flat_pxm, flat_pm, flat_sx = pre_xm.reshape(-1), pre_m.reshape(-1), suf_x.reshape(-1)
+    # per inference, written on scalars (under vmap each is a contiguous batch vector,
+    # which XLA's CPU backend vectorises far better than (batch, n) arrays):
+    # rank the degrees (descending, ties by index) without a sort
+    wl = [w[t] for t in range(n)]
+    rank = []
+    for t in range(n):
+        r = jnp.zeros((), jnp.int32)
+        for u in range(n):
+            if u != t:
+                r = r + ((wl[u] >= wl[t]) if u < t else (wl[u] > wl[t])).astype(jnp.int32)
+        rank.append(r)
+    ws, masks = [], []
+    for k in range(n):
+        ws.append(_fold(jnp.add, [jnp.where(rank[t] == k, wl[t], 0.0) for t in range(n)]))
+        masks.append(_fold(jnp.add, [jnp.where(rank[t] <= k, 1 << t, 0) for t in range(n)]))
+    steps = int(np.ceil(np.log2(res + 1)))
+
+    def h(mask, lev):  # H_A(lev) and sum_i min(M_A,i, lev) for A = mask
+        lo_, hi_ = jnp.zeros((), jnp.int32), jnp.full((), res, jnp.int32)
+        base = mask * width
+        for _ in range(steps):  # lower bound: lo_ = #(m_A < lev)
+            mid = (lo_ + hi_) // 2
+            go = (flat_m[base + mid] < lev) & (mid < hi_)
+            lo_ = jnp.where(go, mid + 1, lo_)
+            hi_ = jnp.where(go, hi_, mid)
+        j = mask * (res + 1) + lo_
+        return flat_pxm[j] + lev * flat_sx[j], flat_pm[j] + lev * (res - lo_)
+
+    num, den = 0.0, 0.0
+    for k in range(n):
+        nxt = ws[k + 1] if k + 1 < n else jnp.zeros((), ws[0].dtype)
+        n_hi, d_hi = h(masks[k], ws[k])
+        n_lo, d_lo = h(masks[k], nxt)
+        num = num + (n_hi - n_lo)
+        den = den + (d_hi - d_lo)
+    return num / den
 
 
 def _bisector(mu, lo, hi, res):

@@ -1026,3 +1026,63 @@ def test_thesis_product_and_mamdani_differ(name):
     _, xs2, mam = _thesis_outputs(name, "mamdani")
     np.testing.assert_array_equal(xs, xs2)
     assert np.abs(prod - mam).max() > 1e-6
+
+
+# ---------------------------------------------------------------------------------------
+# level-set centroid (centroid="levels") == fuzzylite's grid sum
+# ---------------------------------------------------------------------------------------
+
+LEVELS_TEXT = """Engine: levels
+InputVariable: a
+  range: 0 1
+  term: lo Trapezoid -0.3 0 0.2 0.5
+  term: mid Triangle 0.2 0.5 0.8
+  term: hi Trapezoid 0.5 0.8 1 1.3
+InputVariable: b
+  range: 0 1
+  term: lo Ramp 0.7 0.1
+  term: hi Ramp 0.3 0.9
+OutputVariable: y
+  range: -1 2
+  aggregation: Maximum
+  defuzzifier: Centroid 333
+  default: nan
+  term: A Trapezoid -1 -0.8 -0.5 0.1
+  term: B Triangle -0.2 0.4 0.9
+  term: C Gaussian 0.8 0.3
+  term: D Trapezoid 0.7 1.2 1.5 2 0.7
+RuleBlock:
+  conjunction: Minimum
+  disjunction: Maximum
+  implication: Minimum
+  rule: if a is lo and b is lo then y is A
+  rule: if a is lo and b is hi then y is B
+  rule: if a is mid and b is lo then y is C
+  rule: if a is mid and b is hi then y is B with 0.6
+  rule: if a is hi or b is lo then y is D
+  rule: if a is hi and b is hi then y is C
+"""
+
+
+def test_level_set_centroid_equals_grid_sum():
+    """Oracle: the plain midpoint-rule grid sum (centroid="grid"), itself checked against
+    fuzzylite's references in test_parity. The level-set tables must give the same sum."""
+    eng = fuzzy.load_fll(LEVELS_TEXT)
+    xs = np.random.default_rng(11).uniform(0, 1, (300, 2))
+    xs[:20, 1] = 0.5  # ties between degrees
+    grid = jax.vmap(fuzzy.make_inference(eng, centroid="grid"), (None, 0))(eng.params, xs)
+    lev = jax.vmap(fuzzy.make_inference(eng, centroid="levels"), (None, 0))(eng.params, xs)
+    np.testing.assert_allclose(np.asarray(lev), np.asarray(grid), rtol=0, atol=1e-12)
+    # evaluate() switches to the level tables for large batches: same numbers
+    big = np.tile(xs, (8, 1))
+    np.testing.assert_allclose(fuzzy.evaluate(eng, big)[:300], np.asarray(grid), atol=1e-12)
+    # and it is differentiable like the grid sum, at a point where no two output terms
+    # have equal degrees (at ties the split of the gradient between them is arbitrary):
+    # degrees there are B 0.28, C 0.5, D 0.5333
+    x0 = np.array([0.66, 0.6])
+    g_lev = jax.grad(lambda p: fuzzy.make_inference(eng, centroid="levels")(p, x0)[0])(
+        eng.params)
+    g_grid = jax.grad(lambda p: fuzzy.make_inference(eng, centroid="grid")(p, x0)[0])(
+        eng.params)
+    for a, b in zip(jax.tree.leaves(g_lev), jax.tree.leaves(g_grid)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=1e-9)
