@@ -354,7 +354,7 @@ def _select(vec, idx):
     return jnp.where(hit, jnp.nan, out).reshape(idx.shape)
 
 
-def _term_max(terms, degree, n_terms):
+def _term_max(terms, degree):
     """(len(used),) max activation degree per used term; ``used`` the sorted term ids."""
     used = np.unique(terms)
     if np.array_equal(terms, used):
@@ -379,7 +379,7 @@ def _aggregate_on(var: OutputVariable, op, chs, xs, env, xin, n_in):
         impl = tnorm(chs[0].implication or "Minimum")
         allterms = np.concatenate([c.terms for c in chs])
         alldeg = jnp.concatenate([c.degree for c in chs])
-        used, wmax = _term_max(allterms, alldeg, len(terms))
+        used, wmax = _term_max(allterms, alldeg)
         rows = []
         for k, t in enumerate(used):
             mu = _term_value(terms[t], op.terms[t], xs, env, n_in, xin)
@@ -484,7 +484,7 @@ def _centroid_by_levels(var: OutputVariable, op, chs, xs):
     """
     allterms = np.concatenate([c.terms for c in chs])
     alldeg = jnp.concatenate([c.degree for c in chs])
-    used, w = _term_max(allterms, alldeg, len(var.terms))
+    used, w = _term_max(allterms, alldeg)
     n, res = len(used), xs.shape[0]
     # tables (independent of the inputs; vmap keeps them unbatched)
     mu = jnp.stack([_terms.KINDS[var.terms[t].kind].membership(op.terms[t], xs) for t in used])
@@ -628,10 +628,9 @@ def _exact_centroid(var: OutputVariable, op, chs, env, xin, n_in, dtype):
     lo, hi = op.range[0], op.range[1]
     impl_name = chs[0].implication or "Minimum"
     impl = tnorm(impl_name)
-    allterms = np.concatenate([c.terms for c in chs])
-    alldeg = jnp.concatenate([c.degree for c in chs])
-    used = np.unique(allterms)
-    ws = [jnp.max(alldeg[np.nonzero(allterms == t)[0]]) for t in used]
+    used, wmax = _term_max(np.concatenate([c.terms for c in chs]),
+                           jnp.concatenate([c.degree for c in chs]))
+    ws = [wmax[k] for k in range(len(used))]
 
     def g(i, x):
         t = used[i]

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Sequence
 
 import numpy as np
 
@@ -592,7 +591,3 @@ def read_fld(path_or_text) -> tuple[list[str], np.ndarray]:
     if rows and names and any(len(r) != len(names) for r in rows):
         raise ValueError(f"rows of the .fld file do not all have {len(names)} columns")
     return names, np.asarray(rows, np.float64).reshape(len(rows), -1)
-
-
-def _check_names(names: Sequence[str]):
-    return list(names)

@@ -424,6 +424,17 @@ def test_fuzz_token_soup(lines):
     _load_only_engine_or_fll_error("Engine: soup\n" + "\n".join(" ".join(t) for t in lines))
 
 
+def _edit(seq, op, rng):
+    """Deletes (0), duplicates (1) or swaps (2) random items of ``seq`` in place."""
+    i, j = rng.randrange(len(seq)), rng.randrange(len(seq))
+    if op == 0 and len(seq) > 1:
+        del seq[i]
+    elif op == 1:
+        seq.insert(i, seq[j])
+    elif op == 2:
+        seq[i], seq[j] = seq[j], seq[i]
+
+
 @FUZZ
 @given(st.sampled_from(VALID), st.integers(0, 2**32 - 1), st.integers(1, 6))
 def test_fuzz_mutated_valid_fll(base, seed, n):
@@ -431,24 +442,15 @@ def test_fuzz_mutated_valid_fll(base, seed, n):
     lines = base.splitlines()
     for _ in range(n):
         op = rng.randrange(8)
-        i, j = rng.randrange(len(lines)), rng.randrange(len(lines))
-        if op == 0 and len(lines) > 1:
-            del lines[i]
-        elif op == 1:
-            lines.insert(i, lines[j])
-        elif op == 2:
-            lines[i], lines[j] = lines[j], lines[i]
+        if op < 3:
+            _edit(lines, op, rng)
         else:
+            i = rng.randrange(len(lines))
             toks = lines[i].split(" ")
-            k, m = rng.randrange(len(toks)), rng.randrange(len(toks))
-            if op == 3:
-                del toks[k]
-            elif op == 4:
-                toks.insert(k, toks[m])
-            elif op == 5:
-                toks[k], toks[m] = toks[m], toks[k]
+            if op < 6:
+                _edit(toks, op - 3, rng)
             else:
-                toks[k] = rng.choice(VOCAB)
+                toks[rng.randrange(len(toks))] = rng.choice(VOCAB)
             lines[i] = " ".join(toks)
     eng = _load_only_engine_or_fll_error("\n".join(lines) + "\n")
     if eng is not None:  # whatever loads, writes and loads back the same
