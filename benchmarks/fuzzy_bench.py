@@ -538,7 +538,7 @@ def _jax_worker(spec: dict, result_path: Path) -> int:
         return y.reshape(len(y), -1)
 
     def time_batched(fis_id, label, eng, model, sizes, X, agree_n, keep_key, chunked=(),
-                     centroid="grid"):
+                     centroid="grid", minor=()):
         """Time jit(vmap(f)) at ``sizes`` and jit(lax.map(vmap(f))) over chunks at
         ``chunked``; keep the first agree_n outputs of the first run that has them.
         ``centroid`` is make_inference's centroid method ("grid" or "levels")."""
@@ -550,12 +550,18 @@ def _jax_worker(spec: dict, result_path: Path) -> int:
         cols, order = columns(eng, model), out_order(eng, model)
         kept = False
         configs = [(int(n), False) for n in sizes] + [(int(n), True) for n in chunked]
+        if hasattr(fuzzy, "make_batched_inference"):
+            configs += [(int(n), "minor") for n in minor]
         for n, want_chunks in tqdm(configs, desc=f"ds_jax {dtype_name} {fis_id} {label}",
                                    file=sys.stderr, leave=False):
             with guard(f"{fis_id} {label} batched N={n}"):
-                fn, used_chunk = batched_fn(f, n, len(cols), want_chunks)
-                how = f"jit(lax.map(vmap), chunk {fmt_count(used_chunk)})" if used_chunk \
-                    else "jit(vmap)"
+                if want_chunks == "minor":  # batch as the minor axis (make_batched_inference)
+                    fn = fuzzy.make_batched_inference(eng, centroid=centroid)
+                    how = "make_batched_inference (batch-minor)"
+                else:
+                    fn, used_chunk = batched_fn(f, n, len(cols), want_chunks)
+                    how = f"jit(lax.map(vmap), chunk {fmt_count(used_chunk)})" if used_chunk \
+                        else "jit(vmap)"
                 mode = f"batched {label}{': ' if label else ''}{how}"
                 xj = jax.device_put(jnp.asarray(X[:n][:, cols], dtype=dtype))
                 holder = {}
@@ -584,9 +590,10 @@ def _jax_worker(spec: dict, result_path: Path) -> int:
                                  for a in jax.tree.leaves(eng.params)]
         time_batched(BENCH_ID, "Centroid levels", eng, model, bench["sizes"], X,
                      bench["agree_n"], f"{BENCH_ID}/Centroid", bench["chunked"],
-                     centroid="levels")
+                     centroid="levels", minor=bench.get("minor", ()))
         f, params = time_batched(BENCH_ID, "Centroid grid", eng, model, bench["sizes"][-2:],
-                                 X, bench["agree_n"], f"{BENCH_ID}/Centroid-grid")
+                                 X, bench["agree_n"], f"{BENCH_ID}/Centroid-grid",
+                                 minor=bench.get("minor", ()))
     if g.failed:
         return 3
 
@@ -1195,12 +1202,14 @@ def main(argv: list[str] | None = None) -> int:
         specs = {
             "float32": dict(base, bench=dict(base["bench"], sizes=plan.ds32_plain,
                                              chunked=plan.ds32_chunked,
+                                             minor=plan.ds32_plain,
                                              exact_sizes=plan.exact32),
                             sweep={"sets": plan.sweep[0], "inputs": plan.sweep[1],
                                    "seed": args.seed + 1} if plan.sweep else None,
                             thesis=thesis),
             "float64": dict(base, bench=dict(base["bench"], sizes=plan.ds64_plain,
                                              chunked=plan.ds64_chunked,
+                                             minor=plan.ds64_plain[-1:],
                                              exact_sizes=plan.exact64, evaluate_n=0),
                             sweep=None,
                             thesis=[dict(t, n=t["agree_n"]) for t in thesis]

@@ -8,6 +8,8 @@ Load an engine from fuzzylite's FLL, evaluate it in batches, sweep its parameter
     y = fuzzy.evaluate(eng, [[0.3], [0.6]])          # (2, n_outputs) numpy
     f = fuzzy.make_inference(eng)                    # f(params, x) -> y, one sample
     ys = jax.vmap(f, in_axes=(None, 0))(eng.params, xs)
+    g = fuzzy.make_batched_inference(eng)            # g(params, xs) -> ys, same values,
+    ys = g(eng.params, xs)                           # several times faster on CPU
 
 See docs/fuzzy.md for the semantics and the fuzzylite references reproduced.
 """
@@ -17,6 +19,7 @@ from ._api import (
     evaluate,
     init_state,
     load_fll,
+    make_batched_inference,
     make_inference,
     make_step,
     read_fld,
@@ -50,6 +53,7 @@ __all__ = [
     "evaluate",
     "init_state",
     "load_fll",
+    "make_batched_inference",
     "make_inference",
     "make_step",
     "membership",

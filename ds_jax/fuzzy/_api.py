@@ -1,4 +1,5 @@
-"""Public entry points: ``Engine``, ``load_fll``, ``evaluate``, ``make_inference``."""
+"""Public entry points: ``Engine``, ``load_fll``, ``evaluate``, ``make_inference``,
+``make_batched_inference``."""
 
 from __future__ import annotations
 
@@ -218,6 +219,7 @@ def _single(structure: Structure):
 
 CENTROID_METHODS = ("grid", "levels")
 LEVELS_MIN_BATCH = 2048
+BATCH_CHUNK = 2048  # rows per batch-minor chunk on CPU (make_batched_inference, evaluate)
 
 
 def _with_method(engine: Engine, centroid: str) -> Structure:
@@ -247,6 +249,100 @@ def make_inference(engine: Engine, centroid: str = "grid"):
     return _single(_with_method(engine, centroid))
 
 
+def _rows(structure: Structure, chunk: int):
+    """Unjitted ``g(params, xs (N, n_inputs)) -> (N, n_outputs)``, rows independent,
+    batch-minor over chunks of ``chunk`` rows (0: one chunk)."""
+    n_in, n_out = len(structure.inputs), len(structure.outputs)
+
+    def check(xs):
+        if xs.ndim != 2 or xs.shape[1] != n_in:
+            raise ValueError(f"xs must have shape (N, {n_in}) (one row per sample, inputs "
+                             f"{[v.name for v in structure.inputs]}), got {xs.shape}")
+
+    if not _engine.batch_minor_supported(structure):
+        one = _single(structure)
+
+        def vmapped(params, xs):
+            xs = jnp.asarray(xs)
+            check(xs)
+            return jax.vmap(one, in_axes=(None, 0))(params, xs)
+
+        return vmapped
+
+    def block(params, xm):  # x (n_inputs, c), memberships -> (n_outputs, c)
+        x, mus = xm
+        state = _engine.init_state(structure, x.dtype)
+        return _engine.step(structure, params, state, x, memberships=mus)[1]
+
+    def g(params, xs):
+        # batch-minor: every intermediate is (..., c) with the batch as the minor axis,
+        # over chunks of c rows small enough for the caches. The input memberships are
+        # computed for the whole batch first: the loop over chunks makes XLA keep them
+        # in memory instead of recomputing them in every rule that reads them.
+        xs = jnp.asarray(xs)
+        check(xs)
+        n = xs.shape[0]
+        if n == 0:
+            return jnp.zeros((0, n_out), xs.dtype)
+        c = min(n, chunk) if chunk else n
+        if n > 1 and c == n:
+            c = -(-n // 2)  # two chunks at least: XLA inlines a one-trip loop
+        nc = -(-n // c)
+        if nc * c > n:  # pad with copies of the last row; their outputs are dropped
+            xs = jnp.concatenate([xs, jnp.broadcast_to(xs[-1:], (nc * c - n, n_in))])
+        xc = xs.reshape(nc, c, n_in).transpose(0, 2, 1)  # (nc, n_inputs, c)
+        mus = _engine.input_memberships(structure, params, xc.transpose(1, 0, 2))
+        mus = {i: m.transpose(1, 0, 2) for i, m in mus.items()}  # (nc, n_terms, c)
+        ys = jax.lax.map(functools.partial(block, params), (xc, mus))  # (nc, n_out, c)
+        return ys.transpose(0, 2, 1).reshape(nc * c, n_out)[:n]
+
+    return g
+
+
+@functools.lru_cache(maxsize=256)
+def _batch_fn(structure: Structure, chunk: int):
+    return jax.jit(_rows(structure, chunk))
+
+
+def _default_chunk() -> int:
+    # CPU: chunks that keep a chunk's (n_rules, chunk) intermediates in cache; other
+    # backends take the whole batch at once
+    return BATCH_CHUNK if jax.default_backend() == "cpu" else 0
+
+
+def make_batched_inference(engine: Engine, centroid: str = "grid", chunk: int | None = None):
+    """The jitted batch function ``g(params, xs) -> ys`` of a fresh engine.
+
+    ``xs``: (N, n_inputs) in the order of ``engine.input_names``; ``ys``: (N, n_outputs),
+    the values of ``jax.vmap(make_inference(engine, centroid), in_axes=(None, 0))``
+    (rows are independent; ``lock-previous`` has no previous value) up to rounding in the
+    order of the grid sum, computed with the batch as the minor axis of every
+    intermediate, which XLA's CPU backend vectorises far better than vmap's
+    (N, small) arrays: several times faster on CPU. Engines with an output defuzzified
+    by ``ExactCentroid``, ``Bisector`` or a maximum (their per-sample sorts and loops over
+    the grid gain nothing) are vmapped. ``params`` is one parameter set (vmap ``g`` over a batched
+    params pytree to sweep). Pure, jittable and differentiable like ``make_inference``.
+
+    Args:
+        engine: from :func:`load_fll`.
+        centroid: ``"grid"`` or ``"levels"``, as in :func:`make_inference`.
+        chunk: rows per batch-minor block (a ``lax.map`` over blocks, at least two);
+            None: 2048 on CPU, the whole batch on other backends (where the speed-up is
+            not measured); 0: the whole batch.
+
+    Example:
+        >>> g = make_batched_inference(eng, centroid="levels")          # doctest: +SKIP
+        >>> ys = g(eng.params, xs)                   # xs (N, n_inputs)  # doctest: +SKIP
+    """
+    _check_engine(engine)
+    if chunk is None:
+        chunk = _default_chunk()
+    if isinstance(chunk, bool) or not isinstance(chunk, int | np.integer) or chunk < 0:
+        raise ValueError(f"chunk must be a non-negative int (0: no chunking) or None, "
+                         f"got {chunk!r}")
+    return _batch_fn(_with_method(engine, centroid), int(chunk))
+
+
 @functools.lru_cache(maxsize=256)
 def _batched(structure: Structure, sequential: bool):
     if sequential:
@@ -254,12 +350,13 @@ def _batched(structure: Structure, sequential: bool):
             state = _engine.init_state(structure, xs.dtype)
             _, ys = jax.lax.scan(functools.partial(_engine.step, structure, params), state, xs)
             return ys
-    else:
-        one = _single(structure)
 
-        def run(params, xs):
-            return jax.vmap(one, in_axes=(None, 0))(params, xs)
-    return jax.jit(run)
+        return jax.jit(run)
+    if jax.default_backend() == "cpu":
+        return _batch_fn(structure, BATCH_CHUNK)
+    # the batch-minor form is measured on CPU only; elsewhere evaluate keeps vmap
+    one = _single(structure)
+    return jax.jit(lambda params, xs: jax.vmap(one, in_axes=(None, 0))(params, xs))
 
 
 def _as_matrix(engine: Engine, inputs) -> np.ndarray:
@@ -293,9 +390,11 @@ def evaluate(engine: Engine, inputs, params: EngineParams | None = None, *,
              nan_policy: str = "raise", dtype=None) -> np.ndarray:
     """Evaluates an engine on a batch of inputs.
 
-    Rows are independent and evaluated in one vectorised call, unless an output locks
-    its previous value: then rows form a sequence (the ``.fld`` convention) and are
-    evaluated in order with ``lax.scan``.
+    Rows are independent and evaluated in one vectorised call (on CPU the batch-minor
+    form of :func:`make_batched_inference`; level-set centroids from LEVELS_MIN_BATCH
+    rows on),
+    unless an output locks its previous value: then rows form a sequence (the ``.fld``
+    convention) and are evaluated in order with ``lax.scan``.
 
     Args:
         engine: from :func:`load_fll`.

@@ -7,6 +7,16 @@ The structure is static (a Python object unrolled at trace time); ``params`` and
 arrays, so the step is ``jit``-, ``vmap``- and ``grad``-able. Mamdani, Takagi-Sugeno,
 Tsukamoto and hybrid engines are the same code: each output is defuzzified by its own
 defuzzifier from the rule activations that reach it, in fuzzylite's order.
+
+The same ``step`` also runs batch-minor: with ``x`` (n_inputs, *batch) every scalar of
+the one-sample computation becomes a (*batch) array, so each intermediate is
+(..., *batch) with the batch as its minor axis (term memberships (*batch), rule degrees
+(n_rules, *batch), level searches (2n, *batch)). XLA's CPU backend vectorises that far
+better than the (batch, small) arrays of ``vmap``; ``make_batched_inference`` runs it over
+cache-sized chunks. Where an operation needs a different formulation for a batch (the
+grid centroid, the level-set searches) the batch-minor form does the same arithmetic per
+sample; only sums over the grid may run in another order. ``ExactCentroid`` has no
+batch-minor form (``batch_minor_supported``).
 """
 
 from __future__ import annotations
@@ -106,34 +116,51 @@ def _fold(fn, rows):
     return acc
 
 
-def step(structure: Structure, params: EngineParams, state: State, x):
+def step(structure: Structure, params: EngineParams, state: State, x, memberships=None):
     """One inference. See the module docstring.
 
     Args:
         structure: static engine structure.
         params: the engine's parameters.
         state: previous output values (``init_state`` for a fresh engine).
-        x: (n_inputs,) input values in the order of ``structure.inputs``.
+        x: (n_inputs,) input values in the order of ``structure.inputs``; or
+            (n_inputs, *batch) for the batch-minor form (module docstring), with
+            ``state`` fresh (``init_state``) or (n_outputs, *batch).
+        memberships: batch-minor form only: ``input_memberships(structure, params, x)``
+            computed by the caller (so XLA materialises them outside a loop over
+            chunks instead of recomputing them inside every rule); None computes them.
 
     Returns:
-        ``(new_state, y)`` with ``y`` (n_outputs,).
+        ``(new_state, y)`` with ``y`` (n_outputs,), or (n_outputs, *batch).
     """
     S, P = structure, params
     n_in, n_out = len(S.inputs), len(S.outputs)
     x = jnp.asarray(x)
     dtype = x.dtype
-    xin = []
-    for i, v in enumerate(S.inputs):
-        xi = x[i]
-        if v.lock_range and S.dialect >= 6:
-            xi = bound(xi, P.inputs[i].range[0], P.inputs[i].range[1])
-        xin.append(xi)
+    bshape = x.shape[1:]  # () for one sample; the trailing batch shape otherwise
+    nb = len(bshape)
+
+    def full(v):
+        return jnp.full(bshape, v, dtype)
+    xin = _input_values(S, P, x)
     env = {v.name: xin[i] for i, v in enumerate(S.inputs)}
-    values = [state.value[j] for j in range(n_out)]
+    values = [jnp.broadcast_to(state.value[j], bshape) for j in range(n_out)]
     for j, v in enumerate(S.outputs):
         env[v.name] = values[j]
 
     cache: dict = {}
+    vectors: dict = {}  # batch-minor: input -> (n_terms, *batch) memberships
+    if nb:
+        vectors = dict(input_memberships(S, P, x, xin) if memberships is None else
+                       memberships)
+        for i, vec in vectors.items():
+            for t in range(vec.shape[0]):
+                cache[(i, t)] = vec[t]
+
+    def term_vector(i, hedges=()):
+        """(n_terms, *batch) hedged memberships of all terms of input i, or None."""
+        vec = vectors.get(i)
+        return None if vec is None or not S.inputs[i].enabled else _apply_hedges(hedges, vec)
 
     def input_mu(i, t):
         if (i, t) not in cache:
@@ -148,7 +175,7 @@ def step(structure: Structure, params: EngineParams, state: State, x):
         # fuzzylite Aggregated::activationDegree(term): aggregation over the activations
         # of that term so far (sum when the output has no aggregation)
         agg = S.outputs[o].aggregation
-        total = jnp.zeros((), dtype)
+        total = full(0.0)
         for ch in chunks[o]:
             sel = np.nonzero(ch.terms == t)[0]
             for k in sel:
@@ -158,10 +185,10 @@ def step(structure: Structure, params: EngineParams, state: State, x):
 
     def prop_value(pr: Proposition):
         if pr.hedges and pr.hedges[-1] == "any":
-            return _apply_hedges(pr.hedges[:-1], jnp.ones((), dtype))
+            return _apply_hedges(pr.hedges[:-1], full(1.0))
         var = S.outputs[pr.var] if pr.output else S.inputs[pr.var]
         if not var.enabled:
-            return jnp.zeros((), dtype)
+            return full(0.0)
         val = output_degree(pr.var, pr.term) if pr.output else input_mu(pr.var, pr.term)
         return _apply_hedges(pr.hedges, val)
 
@@ -219,8 +246,8 @@ def step(structure: Structure, params: EngineParams, state: State, x):
                 emit(block, [r], deg[None], fired[None])
             continue
         degrees = _block_degrees(block, prop_value, tree_value, conj, disj, dtype,
-                                 S.inputs)
-        degrees = weights * degrees
+                                 S.inputs, bshape, term_vector)
+        degrees = _lead(weights, nb) * degrees
         fired = degrees >= S.threshold  # NaN never fires
         emit(block, list(range(len(block.rules))), degrees, fired)
 
@@ -235,30 +262,99 @@ def step(structure: Structure, params: EngineParams, state: State, x):
             prev = last
         prev_all.append(prev)
         if not var.enabled:
-            out.append(last)
+            out.append(jnp.broadcast_to(last, bshape))
             continue
         chs = chunks[o]
         if chs and var.defuzzifier is not None:
             result, valid = _defuzzify(var, op, chs, env, xin, n_in, dtype,
-                                       S.centroid_method)
+                                       S.centroid_method, bshape)
         else:
-            result, valid = jnp.full((), jnp.nan, dtype), jnp.zeros((), bool)
+            result, valid = full(jnp.nan), jnp.zeros(bshape, bool)
         fallback = jnp.where(var.lock_previous & ~jnp.isnan(prev), prev, op.default)
         value = jnp.where(valid, result, fallback)
         if var.lock_range:
             value = bound(value, op.range[0], op.range[1])
-        value = value.astype(dtype)
+        value = jnp.broadcast_to(value.astype(dtype), bshape)
         env[var.name] = value  # later Function terms see this step's value
         out.append(value)
-    y = jnp.stack(out) if out else jnp.zeros((0,), dtype)
-    new_prev = jnp.stack(prev_all) if prev_all else y
+    y = jnp.stack(out) if out else jnp.zeros((0,) + bshape, dtype)
+    new_prev = jnp.stack([jnp.broadcast_to(v, bshape) for v in prev_all]) if prev_all else y
     if S.dialect < 6:
         new_prev = y
     return State(y, new_prev.astype(dtype)), y
 
 
-def _block_degrees(block, prop_value, tree_value, conj, disj, dtype, block_inputs):
-    """Antecedent degrees (n_rules,) of a block whose rules read only inputs.
+SCAN_DEFUZZIFIERS = ("Bisector", "MeanOfMaximum", "SmallestOfMaximum", "LargestOfMaximum")
+
+
+def batch_minor_supported(structure: Structure) -> bool:
+    """Whether the batched entry points run :func:`step` batch-minor for this structure.
+
+    Every rule form, term and defuzzifier of ``step`` broadcasts over trailing batch
+    axes except the ``ExactCentroid`` extension (its sorts of per-sample breakpoints are
+    written for one sample). Bisector and the maximum defuzzifiers do broadcast, but
+    their loop over the grid points runs once per chunk, slower than vmap's one loop
+    over the whole batch; engines with any of these outputs are vmapped instead.
+    """
+    return not any(v.enabled and v.defuzzifier in ("ExactCentroid",) + SCAN_DEFUZZIFIERS
+                   for v in structure.outputs)
+
+
+def _input_values(S: Structure, P: EngineParams, x):
+    """The input values x[i] (each of shape x.shape[1:]), bounded where locked."""
+    xin = []
+    for i, v in enumerate(S.inputs):
+        xi = x[i]
+        if v.lock_range and S.dialect >= 6:
+            xi = bound(xi, P.inputs[i].range[0], P.inputs[i].range[1])
+        xin.append(xi)
+    return xin
+
+
+def input_memberships(structure: Structure, params: EngineParams, x, xin=None) -> dict:
+    """Batch-minor term memberships {input index: (n_terms, *batch)} at x (n_inputs,
+    *batch) for the inputs whose terms are all of one kind in VECTOR_KINDS (the others
+    are computed term by term inside :func:`step`)."""
+    xin = _input_values(structure, params, x) if xin is None else xin
+    out = {}
+    for i, v in enumerate(structure.inputs):
+        mu = _memberships(v, params.inputs[i], xin[i])
+        if mu is not None:
+            out[i] = mu
+    return out
+
+
+# kinds whose membership reads its parameters as p[j] only, elementwise: evaluated for
+# all terms of a variable at once with the parameters stacked along a new axis
+VECTOR_KINDS = frozenset(k for k in _terms.KINDS
+                         if k not in ("Discrete", "Constant", "Linear", "Function"))
+
+
+def _memberships(var, vp, x):
+    """(n_terms, *batch) memberships of every term of ``var`` at x (*batch) as one
+    elementwise computation, when its terms are of one kind in VECTOR_KINDS with
+    parameter vectors of one length; else None. The same values as term by term: a
+    stack of per-term results is a concatenation, which XLA's CPU backend does not
+    vectorise (a branch per element)."""
+    kinds = {t.kind for t in var.terms}
+    if len(kinds) != 1 or not kinds <= VECTOR_KINDS:
+        return None
+    if len({tuple(np.shape(p)) for p in vp.terms}) != 1 or np.ndim(vp.terms[0]) != 1:
+        return None
+    p = jnp.stack([jnp.asarray(q) for q in vp.terms], axis=1)  # (k, n_terms)
+    p = p.reshape(p.shape + (1,) * x.ndim)
+    mu = _terms.KINDS[kinds.pop()].membership(p, x[None])
+    return jnp.where(jnp.isnan(x)[None], jnp.nan, jnp.broadcast_to(mu, p.shape[1:2] + x.shape))
+
+
+def _lead(a, nb):
+    """``a`` (n,) as (n, 1, ..., 1) against (n, *batch) arrays with ``nb`` batch axes."""
+    return a.reshape(a.shape + (1,) * nb) if nb else a
+
+
+def _block_degrees(block, prop_value, tree_value, conj, disj, dtype, block_inputs,
+                   bshape=(), term_vector=None):
+    """Antecedent degrees (n_rules, *bshape) of a block whose rules read only inputs.
 
     Pure conjunctions and pure disjunctions are evaluated as one gather over the vector
     of distinct proposition values and a fold over the proposition axis; other rules
@@ -285,8 +381,8 @@ def _block_degrees(block, prop_value, tree_value, conj, disj, dtype, block_input
         groups["tree"].append((r, None))
     vals = [prop_value(p) for p in props]
     one, zero = len(vals), len(vals) + 1
-    pv = jnp.stack([jnp.asarray(v, dtype) for v in vals] + [jnp.ones((), dtype),
-                                                           jnp.zeros((), dtype)])
+    pv = jnp.stack([jnp.broadcast_to(jnp.asarray(v, dtype), bshape) for v in vals] +
+                   [jnp.ones(bshape, dtype), jnp.zeros(bshape, dtype)])
     plist = list(props)
     order, parts = [], []
     for name, pad, fn in (("and", one, conj), ("or", zero, disj)):
@@ -307,8 +403,11 @@ def _block_degrees(block, prop_value, tree_value, conj, disj, dtype, block_input
             if len(key) == 1 and None not in key and not next(iter(key))[0] and \
                     "any" not in next(iter(key))[2]:
                 _, v, hed = next(iter(key))
-                vec = jnp.stack([jnp.asarray(prop_value(Proposition(False, v, t, hed)), dtype)
-                                 for t in range(len(block_inputs[v].terms))])
+                vec = term_vector(v, hed) if term_vector is not None else None
+                if vec is None:
+                    vec = jnp.stack([jnp.broadcast_to(jnp.asarray(
+                        prop_value(Proposition(False, v, t, hed)), dtype), bshape)
+                        for t in range(len(block_inputs[v].terms))])
                 cols.append(_select(vec, np.array([plist[k].term for k in col])))
             else:
                 cols.append(_select(pv, col))
@@ -324,14 +423,17 @@ def _block_degrees(block, prop_value, tree_value, conj, disj, dtype, block_input
 
 
 def _select(vec, idx):
-    """``vec[idx]`` for a static integer array ``idx``, as a one-hot matrix product.
+    """``vec[idx]`` along axis 0 for a static integer array ``idx``.
 
-    XLA's CPU gather is a scalar loop; a product with a 0/1 matrix is exact (every
-    sum has one non-zero term) and vectorises. NaN entries are carried separately so a
-    NaN proposition poisons only the rules that use it, as in fuzzylite.
+    ``vec`` is (n,) for one sample or (n, *batch) in the batch-minor form. For one
+    sample a long selection is a one-hot matrix product: XLA's CPU gather is a scalar
+    loop; a product with a 0/1 matrix is exact (every sum has one non-zero term) and
+    vectorises. NaN entries are carried separately so a NaN proposition poisons only
+    the rules that use it, as in fuzzylite. In the batch-minor form every selected row
+    is a contiguous batch vector, so static row slices are cheapest at any length.
     """
     idx = np.asarray(idx)
-    n = vec.shape[0]
+    n, bshape = vec.shape[0], vec.shape[1:]
     if idx.ndim == 1 and idx.size % n == 0:
         # idx == repeat(tile(arange(n), a), b): a broadcast, no data movement
         for b in range(1, idx.size // n + 1):
@@ -340,10 +442,11 @@ def _select(vec, idx):
             a = idx.size // (n * b)
             pat = np.broadcast_to(np.arange(n)[None, :, None], (a, n, b)).reshape(-1)
             if np.array_equal(idx, pat):
-                return jnp.broadcast_to(vec[None, :, None], (a, n, b)).reshape(-1)
-    if idx.size <= 64:
+                v = vec.reshape((1, n, 1) + bshape)
+                return jnp.broadcast_to(v, (a, n, b) + bshape).reshape((-1,) + bshape)
+    if idx.size <= 64 or bshape:
         # static slices, no gather (XLA's CPU gather of a batched operand is slow)
-        return jnp.stack([vec[int(k)] for k in idx.reshape(-1)]).reshape(idx.shape)
+        return jnp.stack([vec[int(k)] for k in idx.reshape(-1)]).reshape(idx.shape + bshape)
     onehot = np.zeros((vec.shape[0], idx.size), np.float32)
     onehot[idx.reshape(-1), np.arange(idx.size)] = 1.0
     oh = jnp.asarray(onehot, vec.dtype)
@@ -355,12 +458,22 @@ def _select(vec, idx):
 
 
 def _term_max(terms, degree):
-    """(len(used),) max activation degree per used term; ``used`` the sorted term ids."""
+    """(len(used), *batch) max activation degree per used term; ``used`` the sorted term
+    ids. ``degree`` is (k,) or (k, *batch) with ``terms`` (k,) static."""
     used = np.unique(terms)
     if np.array_equal(terms, used):
         return used, degree
-    mask = terms[None, :] == used[:, None]  # (n_used, k) static
-    return used, jnp.max(jnp.where(mask, degree[None, :], 0.0), axis=1)
+    if degree.ndim == 1:
+        mask = terms[None, :] == used[:, None]  # (n_used, k) static
+        return used, jnp.max(jnp.where(mask, degree[None, :], 0.0), axis=1)
+    # batch-minor: a fold of maxima over each term's rows (the same values: max is exact;
+    # the masked form above also takes the 0.0 of the rows of other terms when any)
+    rows = []
+    for t in used:
+        sel = np.nonzero(terms == t)[0]
+        acc = _fold(jnp.maximum, [degree[int(k)] for k in sel])
+        rows.append(acc if len(sel) == len(terms) else jnp.maximum(acc, 0.0))
+    return used, jnp.stack(rows)
 
 
 def _grid(op, resolution, dtype):
@@ -369,9 +482,20 @@ def _grid(op, resolution, dtype):
     return lo + (jnp.arange(resolution, dtype=dtype) + 0.5) * dx
 
 
-def _aggregate_on(var: OutputVariable, op, chs, xs, env, xin, n_in):
-    """Aggregated membership of the output's fuzzy set at points xs (..., m)."""
+def _on_grid(env, xin, nb):
+    """``env`` and ``xin`` shaped (1, *batch) to meet a grid (m, 1, ..., 1)."""
+    if not nb:
+        return env, xin
+    return ({k: v[None] for k, v in env.items()}, [v[None] for v in xin])
+
+
+def _aggregate_on(var: OutputVariable, op, chs, xs, env, xin, n_in, nb=0):
+    """Aggregated membership of the output's fuzzy set at points xs (m,), or (m, *batch)
+    when the degrees carry ``nb`` trailing batch axes."""
     terms = var.terms
+    if nb:
+        xs = xs.reshape(xs.shape + (1,) * nb)
+        env, xin = _on_grid(env, xin, nb)
     same_impl = len({c.implication for c in chs}) == 1
     agg = var.aggregation
     if (agg in ("Maximum", None)) and same_impl:
@@ -383,7 +507,7 @@ def _aggregate_on(var: OutputVariable, op, chs, xs, env, xin, n_in):
         rows = []
         for k, t in enumerate(used):
             mu = _term_value(terms[t], op.terms[t], xs, env, n_in, xin)
-            rows.append(impl(mu, wmax[k]))
+            rows.append(impl(mu, wmax[k][None] if nb else wmax[k]))
         return _fold(jnp.maximum, rows)
     s = snorm(agg)
     acc = jnp.zeros_like(xs)
@@ -391,35 +515,43 @@ def _aggregate_on(var: OutputVariable, op, chs, xs, env, xin, n_in):
         impl = tnorm(c.implication or "Minimum")
         for k, t in enumerate(c.terms):
             mu = _term_value(terms[t], op.terms[t], xs, env, n_in, xin)
-            acc = s(acc, impl(mu, c.degree[k]))
+            acc = s(acc, impl(mu, c.degree[k][None] if nb else c.degree[k]))
     return acc
 
 
-def _defuzzify(var: OutputVariable, op, chs, env, xin, n_in, dtype, method="grid"):
-    """(result, valid) for one output from its activations."""
-    fired_any = jnp.any(jnp.concatenate([c.fired for c in chs]))
+def _defuzzify(var: OutputVariable, op, chs, env, xin, n_in, dtype, method="grid",
+               bshape=()):
+    """(result, valid) for one output from its activations (each of shape ``bshape``)."""
+    nb = len(bshape)
+    fired_any = jnp.any(jnp.concatenate([c.fired for c in chs]), axis=0)
     valid = fired_any
     name = var.defuzzifier
     lo, hi = op.range[0], op.range[1]
     if name in INTEGRAL:
         if var.aggregation is None:
             # fuzzylite cannot aggregate several activations without an S-norm
-            n_fired = jnp.sum(jnp.concatenate([c.fired for c in chs]))
+            n_fired = jnp.sum(jnp.concatenate([c.fired for c in chs]), axis=0)
             valid = valid & (n_fired <= 1)
         res = var.resolution
         xs = _grid(op, res, dtype)
         finite = jnp.isfinite(lo + hi)
         if name == "Centroid" and method == "levels" and _level_path_ok(var, chs):
             return jnp.where(finite, _centroid_by_levels(var, op, chs, xs), jnp.nan), valid
-        mu = _aggregate_on(var, op, chs, xs, env, xin, n_in)
+        if nb and name == "Centroid" and _tabulated(var, chs):
+            return jnp.where(finite, _centroid_blocked(var, op, chs, xs, nb), jnp.nan), valid
+        mu = _aggregate_on(var, op, chs, xs, env, xin, n_in, nb)
+        mu = jnp.broadcast_to(mu, (res,) + bshape)
         if name == "Centroid":
-            out = jnp.sum(mu * xs) / jnp.sum(mu)
+            xg = xs.reshape((res,) + (1,) * nb)
+            out = jnp.sum(mu * xg, axis=0) / jnp.sum(mu, axis=0)
         elif name == "Bisector":
             out = _bisector(mu, lo, hi, res)
         else:
             out = _maximum_defuzzifier(name, mu, xs, lo, hi)
         return jnp.where(finite, out, jnp.nan), valid
     if name == "ExactCentroid":
+        if nb:
+            raise NotImplementedError("ExactCentroid has no batch-minor form; vmap step")
         return _exact_centroid(var, op, chs, env, xin, n_in, dtype), valid
     # weighted defuzzifiers: one (w, z) per activation
     ws, zs = [], []
@@ -448,14 +580,66 @@ def _defuzzify(var: OutputVariable, op, chs, env, xin, n_in, dtype, method="grid
                 z = inv(p, w, lo, hi)
             ws.append(jnp.where(c.fired[k], w, 0.0))
             zs.append((c.fired[k], z))
-    w = jnp.stack(ws)
-    wz = jnp.stack([jnp.where(f, wk * z, 0.0) for wk, (f, z) in zip(ws, zs)])
+    w = jnp.stack([jnp.broadcast_to(wk, bshape) for wk in ws])
+    wz = jnp.stack([jnp.broadcast_to(jnp.where(f, wk * z, 0.0), bshape)
+                    for wk, (f, z) in zip(ws, zs)])
     if name == "WeightedSum":
-        return jnp.sum(wz), valid
-    return jnp.sum(wz) / jnp.sum(w), valid
+        return jnp.sum(wz, axis=0), valid
+    return jnp.sum(wz, axis=0) / jnp.sum(w, axis=0), valid
 
 
 MAX_LEVEL_TERMS = 8
+GRID_BLOCK = 100  # grid points per step of the batch-minor grid centroid
+PIVOTS = 16  # first level-search steps done as one comparison with P pivots
+
+
+def _tabulated(var: OutputVariable, chs) -> bool:
+    """Whether the aggregate is max_t T(mu_t(x), w_t) with input-independent terms."""
+    return (var.aggregation in ("Maximum", None) and len({c.implication for c in chs}) == 1
+            and all(var.terms[t].kind not in TSK_KINDS
+                    for t in np.unique(np.concatenate([c.terms for c in chs]))))
+
+
+def _centroid_blocked(var: OutputVariable, op, chs, xs, nb):
+    """fuzzylite's grid Centroid for degrees with ``nb`` trailing batch axes.
+
+    The same terms as ``_aggregate_on`` (fold of the rules per output term), with the
+    term memberships tabulated once on the grid (independent of the inputs) and the
+    grid summed in blocks of ``GRID_BLOCK`` points: a loop keeps XLA from fusing the
+    per-term degrees into every grid point (which recomputes the rule folds
+    resolution times) and keeps each block's (block, batch) aggregate in cache. The
+    sum is the same, in another order.
+    """
+    impl = tnorm(chs[0].implication or "Minimum")
+    used, w = _term_max(np.concatenate([c.terms for c in chs]),
+                        jnp.concatenate([c.degree for c in chs]))
+    res, n = xs.shape[0], len(used)
+    tab = jnp.stack([_term_value(var.terms[t], op.terms[t], xs, {}, 0, []) for t in used])
+    # at least two blocks: XLA inlines a one-trip loop, and the fusion would come back
+    nblk = max(2, -(-res // GRID_BLOCK)) if res > 1 else 1
+    g = -(-res // nblk)
+    pad = nblk * g - res
+    if pad:
+        tab = jnp.concatenate([tab, jnp.zeros((n, pad), tab.dtype)], axis=1)
+        xs = jnp.concatenate([xs, jnp.zeros((pad,), xs.dtype)])
+    ok = jnp.asarray(np.arange(nblk * g) < res)
+    col = (g,) + (1,) * nb
+
+    def body(k, carry):
+        num, den = carry
+        t = jax.lax.dynamic_slice_in_dim(tab, k * g, g, axis=1)
+        x = jax.lax.dynamic_slice_in_dim(xs, k * g, g).reshape(col)
+        agg = _fold(jnp.maximum, [impl(t[j].reshape(col), w[j][None]) for j in range(n)])
+        if pad:
+            agg = jnp.where(jax.lax.dynamic_slice_in_dim(ok, k * g, g).reshape(col), agg, 0.0)
+        # both sums over the block's points as one (2, g) x (g, *batch) product
+        xo = jnp.stack([x.reshape(g), jnp.ones((g,), x.dtype)])
+        nd = jnp.tensordot(xo, agg, axes=1, precision=jax.lax.Precision.HIGHEST)
+        return num + nd[0], den + nd[1]
+
+    zero = jnp.zeros(w.shape[1:], w.dtype)
+    num, den = jax.lax.fori_loop(0, nblk, body, (zero, zero))
+    return num / den
 
 
 def _level_path_ok(var: OutputVariable, chs) -> bool:
@@ -505,6 +689,8 @@ def _centroid_by_levels(var: OutputVariable, op, chs, xs):
     # per inference, written on scalars (under vmap each is a contiguous batch vector,
     # which XLA's CPU backend vectorises far better than (batch, n) arrays):
     # rank the degrees (descending, ties by index) without a sort
+    if w.ndim > 1:
+        return _levels_batched(w, n, res, width, flat_m, flat_pxm, flat_pm, flat_sx)
     wl = [w[t] for t in range(n)]
     rank = []
     for t in range(n):
@@ -540,24 +726,91 @@ def _centroid_by_levels(var: OutputVariable, op, chs, xs):
     return num / den
 
 
+def _levels_batched(w, n, res, width, flat_m, flat_pxm, flat_pm, flat_sx):
+    """The per-inference part of ``_centroid_by_levels`` for degrees w (n, *batch).
+
+    The same values as the one-sample form, from stacked arrays so that each step is one
+    kernel for a whole chunk: the ranks from one (n, n, *batch) comparison, then the 2n
+    searches of every sample together on (2n, *batch) arrays. Each search finds the same
+    lower bound #(m_A < lev) in the sorted, +inf-padded row as the bisection: the first
+    log2(PIVOTS) steps at once, as the count of the row's PIVOTS - 1 pivots (every
+    width/PIVOTS-th value) below lev, from one row gather; then the branch-free
+    power-of-two search, one gather per step; then one row gather of the three
+    interleaved prefix tables. Sums over k run in the one-sample order.
+    """
+    nb = w.ndim - 1
+    idx = np.arange(n)
+    lower = (idx[:, None] < idx[None, :]).reshape((n, n) + (1,) * nb)  # [u, t]: u < t
+    wu, wt = w[:, None], w[None, :]
+    beats = jnp.where(lower, wu >= wt, wu > wt)  # u beats t (never itself: w > w is False)
+    rank = jnp.sum(beats, axis=0, dtype=jnp.int32)  # (n, *batch): descending, ties by index
+    ks = idx.reshape((n, 1) + (1,) * nb)
+    ws_ = jnp.sum(jnp.where(rank[None] == ks, w[None], 0.0), axis=1)  # (n, *batch) sorted
+    bits = (1 << idx).reshape((1, n) + (1,) * nb)
+    masks_ = jnp.sum(jnp.where(rank[None] <= ks, bits, 0), axis=1, dtype=jnp.int32)
+    # the 2n searches: levels w_(k) then w_(k+1) (w_(n+1) = 0), each for A_k
+    lev = jnp.concatenate([ws_, ws_[1:], jnp.zeros((1,) + ws_.shape[1:], ws_.dtype)])
+    mask = jnp.concatenate([masks_, masks_])
+    # lower bound lo_ = #(m_A < lev): pivots first (one row gather of P values instead
+    # of log2(P) dependent gathers), then power-of-two steps in the pivots' segment
+    base = mask * width
+    p_ = min(PIVOTS, width)
+    stride = width // p_
+    rows_m = flat_m.reshape(-1, width)
+    piv = jnp.concatenate([rows_m[:, stride - 1::stride][:, : p_ - 1],
+                           jnp.full((rows_m.shape[0], 1), jnp.inf, rows_m.dtype)], axis=1)
+    prow = piv.at[mask].get(mode="promise_in_bounds")  # (2n, *batch, P)
+    lo_ = stride * jnp.sum(prow < lev[..., None], axis=-1, dtype=jnp.int32)
+    half = stride // 2
+    while half:
+        lo_ = lo_ + jnp.where(_take(flat_m, base + lo_ + (half - 1)) < lev, half, 0)
+        half //= 2
+    j = mask * (res + 1) + lo_
+    # one row gather of the three prefix tables, interleaved (same values)
+    packed = jnp.stack([flat_pxm, flat_sx, flat_pm], axis=1)  # (2^n (res + 1), 3)
+    rows = packed.at[j].get(mode="promise_in_bounds")  # (2n, *batch, 3)
+    nums = rows[..., 0] + lev * rows[..., 1]
+    dens = rows[..., 2] + lev * (res - lo_)
+    num, den = 0.0, 0.0
+    for k in range(n):
+        num = num + (nums[k] - nums[n + k])
+        den = den + (dens[k] - dens[n + k])
+    return num / den
+
+
+def _take(table, idx):
+    """``table[idx]`` for a 1-D table and in-bounds integer indices of any shape."""
+    return table.at[idx].get(mode="promise_in_bounds")
+
+
+def _pick(mu, i):
+    """``mu[i]`` along axis 0; ``i`` an index of shape ``mu.shape[1:]`` (one per sample)."""
+    if mu.ndim == 1:
+        return mu[i]
+    return jnp.take_along_axis(mu, i[None], axis=0)[0]
+
+
 def _bisector(mu, lo, hi, res):
+    """fuzzylite's Bisector of ``mu`` (res,) or (res, *batch)."""
     dx = (hi - lo) / res
+    bshape = mu.shape[1:]
 
     def body(_, c):
         left, right, la, ra, xl, xr = c
         go_left = (la < ra) | (jnp.abs(la - ra) < 1e-6) | (la == ra)
         xl_new = lo + (left + 0.5) * dx
         xr_new = hi - (right + 0.5) * dx
-        la = jnp.where(go_left, la + mu[jnp.clip(left, 0, res - 1)], la)
-        ra = jnp.where(go_left, ra, ra + mu[jnp.clip(res - 1 - right, 0, res - 1)])
+        la = jnp.where(go_left, la + _pick(mu, jnp.clip(left, 0, res - 1)), la)
+        ra = jnp.where(go_left, ra, ra + _pick(mu, jnp.clip(res - 1 - right, 0, res - 1)))
         xl = jnp.where(go_left, xl_new, xl)
         xr = jnp.where(go_left, xr, xr_new)
         left = left + go_left
         right = right + (~go_left)
         return left, right, la, ra, xl, xr
 
-    z = jnp.zeros((), mu.dtype)
-    init = (jnp.int32(0), jnp.int32(0), z, z, lo + z, hi + z)
+    z = jnp.zeros(bshape, mu.dtype)
+    i0 = jnp.zeros(bshape, jnp.int32)
+    init = (i0, i0, z, z, lo + z, hi + z)
     _, _, la, ra, xl, xr = jax.lax.fori_loop(0, res, body, init)
     return (la * xr + ra * xl) / (la + ra)
 
@@ -566,7 +819,7 @@ def _maximum_defuzzifier(name, mu, xs, lo, hi):
     """fuzzylite's Smallest/Largest/Mean of Maximum: a left-to-right scan with its tolerant
     comparisons (the mean is the midpoint of the first plateau of the maximum)."""
     eps = 1e-6
-    z = jnp.zeros((), mu.dtype)
+    z = jnp.zeros(mu.shape[1:], mu.dtype)  # mu (res,) or (res, *batch)
 
     def body(c, xy):
         ymax, xs_, xl_, same = c
@@ -585,7 +838,7 @@ def _maximum_defuzzifier(name, mu, xs, lo, hi):
         same2 = jnp.where(gt, True, jnp.where(lt, False, same))
         return (ymax2, xs2, xl2, same2), None
 
-    init = (z - 1.0, lo + z, hi + z, jnp.zeros((), bool))
+    init = (z - 1.0, lo + z, hi + z, jnp.zeros(z.shape, bool))
     (_ymax, xsm, xlg, _), _ = jax.lax.scan(body, init, (xs, mu))
     if name == "SmallestOfMaximum":
         return xsm
