@@ -6,7 +6,8 @@
 # Each benchmark's --gpu mode writes its marked section (<!-- NAME:gpu start/end -->) into
 # OUTDIR/benchmarks.md, a copy of docs/benchmarks.md; copy it back to docs/ afterwards (other
 # sections are kept). Wheels that the GPU machine lacks (mujoco, mujoco-mjx for the fleet)
-# are installed from ./.whl when that folder exists. The card is named by each table's
+# are installed from ./.whl when that folder exists. BENCH_TIMEOUT=S stops any one benchmark
+# after S seconds (0, the default: no limit), so one slow part cannot eat a whole device call. The card is named by each table's
 # machine line (jax.devices()).
 set -uo pipefail
 out="${1:-gpu-out}"
@@ -28,7 +29,7 @@ for b in "${benches[@]}"; do
   if [ ! -f "$script" ]; then echo "== $b: $script missing, skipped"; continue; fi
   echo "== $b"
   start=$(date +%s)
-  python3 "$script" --gpu --out "$out/benchmarks.md" --json "$out/${b}_gpu.json" \
+  timeout "${BENCH_TIMEOUT:-0}" python3 "$script" --gpu --out "$out/benchmarks.md" --json "$out/${b}_gpu.json" \
     2>&1 | tee "$out/${b}_gpu.log" || status=1
   echo "== $b done in $(( $(date +%s) - start )) s (status so far $status)"
 done

@@ -50,15 +50,30 @@ C_TANK = np.array([12.0, -3.5, 9.125])
 COS_CAP = 1.0 - 2.0 * 0.03  # 3 % of the sphere's area
 
 
+SENSOR_HEIGHT = 1.0  # m above the bottom: the "rays" outlier model's sensor
+
+
 def cap_points(seed: int, n: int, n_out: int, sigma: float = 0.03, r: float = R_TANK,
-               c: np.ndarray = C_TANK, cos_cap: float = COS_CAP) -> np.ndarray:
-    """Bottom cap seen from inside (area-uniform), Gaussian noise, outliers in its segment."""
+               c: np.ndarray = C_TANK, cos_cap: float = COS_CAP,
+               outliers: str = "segment") -> np.ndarray:
+    """Bottom cap seen from inside (area-uniform), Gaussian noise, ``n_out`` outliers.
+
+    ``outliers="segment"``: uniform in the cap's segment (the volume between the cap and
+    its base plane; near the rim they hug the wall, where no fit can tell them from wall
+    points). ``"rays"``: spurious returns of a range sensor ``SENSOR_HEIGHT`` above the
+    bottom, uniform in range along the rays to random wall points (mixed pixels, dust).
+    """
     rng = np.random.default_rng(seed)
     cphi = rng.uniform(cos_cap, 1.0, n)
     sphi = np.sqrt(1.0 - cphi**2)
     a = rng.uniform(0.0, 2.0 * np.pi, n)
     p = np.stack([r * sphi * np.cos(a), r * sphi * np.sin(a), -r * cphi], 1)
     p = p + rng.normal(0.0, sigma, (n, 3))
+    if outliers == "rays":
+        sensor = np.array([0.0, 0.0, -r + SENSOR_HEIGHT])
+        idx = rng.choice(n, n_out, replace=n_out > n)
+        t = rng.uniform(0.0, 1.0, n_out)
+        return np.concatenate([p, sensor + (p[idx] - sensor) * t[:, None]]) + c
     half = r * np.sqrt(1.0 - cos_cap**2)
     lo, hi = np.array([-half, -half, -r]), np.array([half, half, -r * cos_cap])
     out = np.zeros((0, 3))
@@ -172,9 +187,13 @@ def bench_cap(args) -> list[dict]:
     onesd, maskd = jnp.ones(n_cap + n_out), jnp.ones(n_cap + n_out, bool)
     res = {m: [] for m in ("kasa", "hyper", "geometric", "robust")}
     res_dirty = {m: [] for m in ("kasa", "geometric")}
+    res_rays = []
     for seed in range(args.seeds):
         clean = jnp.asarray(cap_points(seed, n_cap, 0))
         dirty = jnp.asarray(cap_points(seed, n_cap, n_out))
+        rays = jnp.asarray(cap_points(seed, n_cap, n_out, outliers="rays"))
+        f = fit_sphere_core(rays, onesd, maskd, jax.random.key(seed), method="robust")
+        res_rays.append(_errors(f.center, f.radius))
         for m in ("kasa", "hyper", "geometric"):
             f = fit_sphere_core(clean, ones, mask, None, method=m)
             res[m].append(_errors(f.center, f.radius))
@@ -186,11 +205,15 @@ def bench_cap(args) -> list[dict]:
     rows = []
     for m, v in res.items():
         a = np.array(v)
-        rows.append(dict(method=m, data="10 % outliers" if m == "robust" else "clean",
-                         dr=np.median(a[:, 0]), dc=np.median(a[:, 1])))
+        rows.append(dict(method=m, data="10 % outliers, segment" if m == "robust"
+                         else "clean", dr=np.median(a[:, 0]), dc=np.median(a[:, 1])))
+        if m == "robust":
+            a = np.array(res_rays)
+            rows.append(dict(method=m, data=f"10 % outliers, rays ({SENSOR_HEIGHT:g} m)",
+                             dr=np.median(a[:, 0]), dc=np.median(a[:, 1])))
     for m, v in res_dirty.items():
         a = np.array(v)
-        rows.append(dict(method=m, data="10 % outliers", dr=np.median(a[:, 0]),
+        rows.append(dict(method=m, data="10 % outliers, segment", dr=np.median(a[:, 0]),
                          dc=np.median(a[:, 1])))
     return rows
 
@@ -343,7 +366,11 @@ def main(argv=None) -> int:
         print(f"\nsmall-cap accuracy, median over {args.seeds} seeds")
         print(cap_table(rows, args.seeds, md=False))
         md += [f"**Small-cap accuracy** (issue criterion; 18 000 cap points + 10 % outliers, "
-               f"median over {args.seeds} seeds).", "", cap_table(rows, args.seeds, md=True), ""]
+               f"median over {args.seeds} seeds). Two outlier models: *segment* = uniform in "
+               f"the cap's segment (near the rim they hug the wall and cannot be told from "
+               f"it; the radius is ~15x more sensitive than the sagitta), *rays* = spurious "
+               f"returns uniform in range along the rays of a sensor {SENSOR_HEIGHT:g} m above "
+               f"the bottom.", "", cap_table(rows, args.seeds, md=True), ""]
     if "confidence" in parts:
         rows = bench_confidence(args)
         results["confidence"] = rows
