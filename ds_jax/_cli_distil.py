@@ -54,6 +54,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ._util import positive_float, positive_int
+
 THESIS_DIAMETERS = (6.0, 10.0, 14.6, 18.25)  # m, ch.3 §4.6
 THESIS_SHARES = (0.01, 0.20, 0.40, 0.60, 0.99)  # observed fractions, ch.3 §4.6
 MODES = ("grouped", "scattered")
@@ -709,26 +711,6 @@ def _onnx_check(model_path, params, x) -> float | None:
 # ----------------------------------------------------------------------------- CLI
 
 
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {v}")
-    return v
-
-
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return v
-
-
 def _int_list(text: str) -> tuple:
     try:
         v = tuple(int(t) for t in text.split(",") if t.strip())
@@ -772,27 +754,27 @@ def add_parsers(subparsers) -> None:
                    help="data-set, split and first init seed (default: %(default)s)")
     d.add_argument("--quick", action="store_true",
                    help="small data set (6 and 10 m tanks, 0.4 m voxels) and 8 epochs, for CI")
-    d.add_argument("--seeds", type=_positive_int, default=1, metavar="K",
+    d.add_argument("--seeds", type=positive_int, default=1, metavar="K",
                    help="train K init seeds at once (vmap) and keep the best on validation "
                         "(default: %(default)s)")
     d.add_argument("--hidden", type=_int_list, default=None, metavar="W[,W...]",
                    help="hidden widths (default: 6, the thesis's Fig. 14; e.g. 16,16)")
     d.add_argument("--activation", default=None, choices=("tanh", "relu", "sigmoid"),
                    help="hidden activation (default: tanh = the thesis's tansig)")
-    d.add_argument("--epochs", type=_positive_int, default=None, metavar="N",
+    d.add_argument("--epochs", type=positive_int, default=None, metavar="N",
                    help="maximum epochs (default: 60, --quick 8)")
-    d.add_argument("--batch-size", type=_positive_int, default=None, metavar="B",
+    d.add_argument("--batch-size", type=positive_int, default=None, metavar="B",
                    help="rows per Adam step (default: 256, --quick 128)")
-    d.add_argument("--lr", type=_positive_float, default=None, metavar="LR",
+    d.add_argument("--lr", type=positive_float, default=None, metavar="LR",
                    help="initial learning rate (default: 1e-2, cosine decay to 1e-4)")
-    d.add_argument("--patience", type=_positive_int, default=None, metavar="N",
+    d.add_argument("--patience", type=positive_int, default=None, metavar="N",
                    help="early-stopping patience in epochs (default: 10)")
-    d.add_argument("--checkpoint-every", type=_positive_int, default=None, metavar="N",
+    d.add_argument("--checkpoint-every", type=positive_int, default=None, metavar="N",
                    help="epochs between checkpoints (default: 5, --quick 4)")
     d.add_argument("--float64", action="store_true", help="train in float64 (default float32)")
     d.add_argument("--resume", action="store_true",
                    help="continue DIR/checkpoint.npz (same options as the interrupted run)")
-    d.add_argument("--stop-after", type=_positive_int, default=None, metavar="N",
+    d.add_argument("--stop-after", type=positive_int, default=None, metavar="N",
                    help="stop after N epochs, keeping the checkpoint (to test --resume)")
     d.add_argument("--dataset", default=None, metavar="FILE",
                    help="data-set cache file (default: DIR/dataset.npz)")

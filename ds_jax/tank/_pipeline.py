@@ -96,6 +96,8 @@ class TankResult(NamedTuple):
     observed: jax.Array  # (C,) bool
     observed_share: jax.Array  # () observed / all voxels
     confidence: jax.Array  # (C,) in [0, 1]; 1 = observed, 0 = padding
+    valid: jax.Array  # () bool: the fit is usable (finite, radius > 0, >= 4 inliers, the
+    #                   grid fits its capacity); False marks a tank whose numbers are void
 
 
 def tank_case(radius, *, center=None, polar=None, azimuth=0.0, heading=0.0, noise=1.0,
@@ -196,6 +198,8 @@ def make_tank_pipeline(setup: TankSetup = TankSetup()):
             n_points=jnp.sum(scan.valid), n_fused=fused.n_fused,
             fused_overflow=fused.overflow, z4=z4, layout=layout, n_voxels=n_vox,
             grid_points=grid.points, grid_mask=grid.mask, observed=observed,
-            observed_share=jnp.sum(observed) / jnp.maximum(n_vox, 1), confidence=conf)
+            observed_share=jnp.sum(observed) / jnp.maximum(n_vox, 1), confidence=conf,
+            valid=(jnp.all(jnp.isfinite(fit.center)) & jnp.isfinite(fit.radius)
+                   & (fit.radius > 0) & (jnp.sum(fit.inliers) >= 4) & (grid.n <= cap)))
 
     return run

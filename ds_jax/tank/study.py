@@ -22,15 +22,13 @@ finished parts, so an interrupted study resumes):
 
 from __future__ import annotations
 
-import hashlib
-import json
 import math
-import os
 import pathlib
-import tempfile
 import time
 
 import numpy as np
+
+from .._util import cached_json
 
 THESIS = {
     "radius_true": 9.125, "radius": 9.105, "center": (0.098, -0.088, 9.037),
@@ -46,28 +44,7 @@ DIAMETERS = (6.0, 10.0, 14.6, 18.25)
 # ----------------------------------------------------------------------------- cache
 
 
-def _atomic_json(path: pathlib.Path, obj) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        json.dump(obj, fh, indent=1, default=float)
-    os.replace(tmp, path)
-
-
-def _cached(folder: pathlib.Path, name: str, settings: dict, compute):
-    """Result of ``compute()`` cached in ``folder/name.json`` under a hash of ``settings``."""
-    key = hashlib.sha256(json.dumps(settings, sort_keys=True, default=str).encode()).hexdigest()
-    path = folder / f"{name}.json"
-    if path.exists():
-        try:
-            old = json.loads(path.read_text())
-            if old.get("_key") == key:
-                return old["result"]
-        except (json.JSONDecodeError, KeyError):
-            pass  # a truncated or foreign file: recompute
-    result = compute()
-    _atomic_json(path, {"_key": key, "settings": settings, "result": result})
-    return result
+_cached = cached_json
 
 
 # ------------------------------------------------------------------------------ parts
@@ -386,7 +363,7 @@ def tank_study(outdir, quick: bool = False, progress: bool = True):
     files = _figures(folder, v, bt, cl, se)
 
     c_th = np.array(THESIS["center"])
-    c_true = np.array(v["true_center"])
+
     thesis_c_err = float(np.linalg.norm(c_th - np.array([0, 0, THESIS["radius_true"]])))
     rows = [
         ("ch.3 §5 virtual tank radius [m] (true 9.125)", f"{THESIS['radius']:.3f}",

@@ -32,6 +32,15 @@ def test_estimates_the_sphere(result):
     assert np.all(np.asarray(res.center_error) < 0.08)
     assert np.all(np.asarray(res.n_fused) < np.asarray(res.n_points))
     assert not np.any(np.asarray(res.fused_overflow))
+    assert np.all(np.asarray(res.valid))
+
+
+def test_tank_over_the_grid_capacity_is_flagged(batched):
+    """A 5 m tank in a setup sized for radii <= 3.5 m: its grid is cut, so it is marked
+    invalid (its voxel numbers are void), while the 3 m tank beside it stays valid."""
+    cases = stack_cases([tank_case(3.0), tank_case(5.0)])
+    res = batched(jax.random.split(jax.random.key(1), 2), cases)
+    assert np.asarray(res.valid).tolist() == [True, False]
 
 
 def test_grid_observed_and_confidence(result):

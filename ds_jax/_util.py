@@ -1,0 +1,95 @@
+"""Small helpers shared by the studies and the command lines (no JAX import here).
+
+* :func:`atomic_json` / :func:`cached_json`: the resumable parts of every study — a part's
+  result is written to ``folder/name.json`` atomically (temporary file + ``os.replace``), under
+  a hash of the settings it was computed with, so an interrupted run loses only the part in
+  progress and a rerun with other settings recomputes.
+* ``positive_int`` / ``positive_float``: ``argparse`` types with one-line error messages.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import math
+import os
+import pathlib
+import tempfile
+
+import numpy as np
+
+
+def json_default(x):
+    """``json.dump`` fallback for numpy scalars and arrays (anything else: ``str``)."""
+    if isinstance(x, np.bool_):
+        return bool(x)
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    return str(x)
+
+
+def atomic_json(path, obj) -> None:
+    """Writes ``obj`` as JSON to ``path`` atomically (a reader sees the old file or the new
+    one, never a truncated one); creates the parent folders."""
+    path = pathlib.Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(obj, fh, indent=1, default=json_default)
+        os.replace(tmp, path)
+    except BaseException:
+        pathlib.Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def settings_key(settings: dict) -> str:
+    """SHA-256 of the settings' canonical JSON (sorted keys)."""
+    text = json.dumps(settings, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def cached_json(folder, name: str, settings: dict, compute):
+    """``compute()`` cached in ``folder/name.json`` under a hash of ``settings``.
+
+    A file with another key (other settings), a truncated or a foreign file is recomputed
+    and replaced; the result must be JSON-serialisable (numpy values are converted).
+    """
+    key = settings_key(settings)
+    path = pathlib.Path(folder) / f"{name}.json"
+    if path.exists():
+        try:
+            old = json.loads(path.read_text())
+            if isinstance(old, dict) and old.get("_key") == key:
+                return old["result"]
+        except (json.JSONDecodeError, KeyError, UnicodeDecodeError):
+            pass  # truncated or foreign: recompute
+    result = compute()
+    atomic_json(path, {"_key": key, "settings": settings, "result": result})
+    # what a rerun would read back (numpy values as plain JSON)
+    return json.loads(json.dumps(result, default=json_default))
+
+
+def positive_int(text: str) -> int:
+    """``argparse`` type: an integer >= 1."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {v}")
+    return v
+
+
+def positive_float(text: str) -> float:
+    """``argparse`` type: a finite number > 0."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
+    return v
