@@ -7,14 +7,18 @@ Measured in one run (float32, 20 objects per frame, 640×480 RGB-D frames):
   alerts (ch.6 eq.9-10, §IV), each alone and the three as ONE jitted per-frame function:
   (i) one frame per call (latency; the frame comes from host memory, the tracker state stays
   on the device), (ii) ``lax.scan`` over a stream of frames in one call (throughput), (iii)
-  ``vmap`` over independent streams (``--gpu``: 64-1024 streams); the same without the image
-  part (positions given: the "syntax" throughput, tracking + prediction);
+  ``vmap`` over independent streams (``--gpu``: 64-1024 streams); the fused function also in
+  the fast lexical modes (:data:`LEXICAL_MODES`: 16×16 window samples with 32×32 sampled
+  histograms, or without histograms), with their distance to the exact tokens; the same
+  without the image part (positions given: the "syntax" throughput, tracking + prediction);
 * **peers**: the same constant-acceleration Kalman tracker written the way a typical Python
   tracker is (a loop over tracks; scipy Hungarian association), in plain numpy and with
   filterpy's ``KalmanFilter`` (if installed), on the same detections, with agreement to ours;
 * **yolo**: YOLOv3-tiny end-to-end on the real Kinect frame (pre-processing + onnxruntime +
   decoding + NMS + lexical + tracking + prediction) in Hz against the thesis's 10 Hz
-  (ch.6: YOLOv3-tiny on a Jetson Nano; 1.4 Hz with YOLOv3).
+  (ch.6: YOLOv3-tiny on a Jetson Nano; 1.4 Hz with YOLOv3), for the previous detector
+  defaults (numpy resize, spinning on) and the current ones (``cv2.remap`` resize, spinning
+  off, ORT_ENABLE_ALL, sequential, inter-op 1) with the exact and fast lexical modes.
 
 The synthetic stream (:func:`make_stream`): 20 objects (12 people, 3 dogs, 3 bicycles, 2
 chairs) pacing sinusoidally 3-8 m ahead (one per bearing stratum across the view), seen
@@ -81,6 +85,15 @@ DEPTH_RANGE = (3.0, 8.0)  # m, object centres ahead of the sensor (Kinect range)
 BEARING = 0.5  # |y/x| of the centres, stratified: the 640 px view is ±0.61
 AMPLITUDE = (0.1, 0.3)  # m, sinusoidal pacing per axis, periods 3-8 s
 PAINT = 0.6  # an object fills the central 60 % of its box's width in the depth image
+# lexical-analysis modes of the fused per-frame rows (ds_jax.spatial.lexical_tokens options):
+# exact = every pixel (the thesis's definition); the fast modes read a 16×16 grid of each
+# central window (exact for windows of <= 16 rows and columns) and either a 32×32 grid of
+# each box for the histogram or no histogram (grey image not passed)
+LEXICAL_MODES = {
+    "exact": {},
+    "fast, sampled histograms": {"samples": 16, "hist_samples": 32},
+    "fast, no histograms": {"samples": 16, "histograms": False},
+}
 
 
 class Stream(NamedTuple):
@@ -213,7 +226,9 @@ class Pipeline(NamedTuple):
     init: object  # () -> TrackState
 
 
-def make_pipeline() -> Pipeline:
+def make_pipeline(lexical: dict | None = None) -> Pipeline:
+    """``lexical``: options of :func:`ds_jax.spatial.lexical_tokens` (see
+    :data:`LEXICAL_MODES`); default the exact mode."""
     import jax.numpy as jnp
 
     from ds_jax.spatial import (
@@ -233,7 +248,7 @@ def make_pipeline() -> Pipeline:
 
     def tokens(fr):  # ch.6 eq.1-5 (lexical analysis), one frame
         return lexical_tokens(fr.depth, fr.grey, fr.boxes, fr.scores, fr.classes,
-                              fr.box_mask, intr)
+                              fr.box_mask, intr, **(lexical or {}))
 
     def track(state, position, cls, mask, t, linear, angular, dt):  # ch.6 §II-B.3
         motion = sensor_motion(linear, angular, dt)  # egomotion, T_prev⁻¹ T_cur
@@ -443,6 +458,47 @@ def bench_pipeline(args) -> tuple[list[dict], dict, dict]:
     clear = host.box_mask & ~occ
     checks["image"]["occluded"] = float(occ[host.box_mask].mean())
     checks["image"]["median_token_error_m"] = float(np.median(err[clear]))
+
+    # ---- fused, fast lexical modes (sampled window; sampled or no histograms)
+    for label, opts in LEXICAL_MODES.items():
+        if not opts:
+            continue
+        plf = make_pipeline(opts)
+        hist = opts.get("histograms", True)
+        host_f = host if hist else host._replace(grey=np.zeros((f, 1, 1), np.uint8))
+        dev_f = stream if hist else stream._replace(grey=jax.numpy.zeros((f, 1, 1),
+                                                                          jax.numpy.uint8))
+        imgf = jax.jit(plf.image_frame)
+
+        def call_f(i, reset, imgf=imgf, host_f=host_f):
+            if reset:
+                st[0] = state0
+            st[0], out = imgf(st[0], _frame(host_f, i))
+            _block(out)
+
+        first, loops, lats = _per_frame_loop(call_f, f, args.loops)
+        stage = f"tokens + tracking + prediction (one jit), {label}"
+        rows.append(_row("image", stage, "1 frame/call", f, first, loops, latencies=lats,
+                         target=tgt))
+        scan_f = jax.jit(lambda s, x, fn=plf.image_frame: jax.lax.scan(fn, s, x))
+        first, times = _time_calls(lambda f=scan_f, x=dev_f: _block(f(state0, x)),
+                                   args.repeats)
+        rows.append(_row("image", stage, f"lax.scan, {f} frames/call", f, first, times,
+                         target=tgt))
+        _, (tok_f, trk_f, pred_f) = scan_f(state0, dev_f)
+        c = _checks(trk_f, pred_f, np.asarray(stream.box_mask))
+        c["valid3d"] = float(np.asarray(tok_f.valid3d)[host.box_mask].mean())
+        c["occluded"] = checks["image"]["occluded"]
+        e = np.linalg.norm(np.asarray(tok_f.position_sensor) - host.position, axis=2)
+        c["median_token_error_m"] = float(np.median(e[clear]))
+        d_exact = np.linalg.norm(np.asarray(tok_f.position_sensor)
+                                 - np.asarray(tok_s.position_sensor), axis=2)
+        c["median_diff_to_exact_m"] = float(np.median(d_exact[host.box_mask]))
+        if hist:
+            pk = np.asarray(tok_f.hist_peak)[host.box_mask]
+            c["hist_peak_within_30_of_exact"] = float(
+                np.mean(np.abs(pk - np.asarray(tok_s.hist_peak)[host.box_mask]) <= 30))
+        checks[f"image ({label})"] = c
 
     # ---- fused, vmap over streams of lax.scan
     for n_s, f_b in args.image_batches:
@@ -812,19 +868,23 @@ def bench_yolo(args, ctx) -> tuple[list[dict], dict | None]:
 
     rgb = cv2.cvtColor(cv2.imread(str(rgb_p)), cv2.COLOR_BGR2RGB)
     depth = (cv2.imread(str(dep_p), cv2.IMREAD_UNCHANGED) / 1000.0).astype(np.float32)
-    det = YoloDetector(model, threads=args.ort_threads, providers=["CPUExecutionProvider"])
-    pl = ctx["pipeline"] if ctx else make_pipeline()
-    img1 = jax.jit(pl.image_frame)  # the fused lexical + tracking + prediction, RGB in
     zeros3 = np.zeros(3, np.float32)
     names = ["pre-processing (resize to 416×416)", "onnxruntime YOLOv3-tiny",
              "decode + NMS", "lexical + tracking + prediction (one jit)", "end-to-end"]
     rows, info = [], {}
+    fns = {}
 
-    def one(session, state, i):
+    def frame_fn(mode):
+        if mode not in fns:
+            plm = make_pipeline(LEXICAL_MODES[mode])
+            fns[mode] = (plm, jax.jit(plm.image_frame))  # fused, RGB in (grey inside)
+        return fns[mode]
+
+    def one(det, img1, state, i, hist):
         t0 = time.perf_counter()
         x = det.preprocess(rgb)
         t1 = time.perf_counter()
-        outs = session.run(det.output_names, {det.input_name: x})
+        outs = det.session.run(det.output_names, {det.input_name: x})
         t2 = time.perf_counter()
         d = det.select(*det.candidates(outs), rgb.shape[:2])
         t3 = time.perf_counter()
@@ -835,7 +895,8 @@ def bench_yolo(args, ctx) -> tuple[list[dict], dict | None]:
         scores[:n] = d.scores[:n]
         classes = np.zeros(DET_CAP, np.int32)
         classes[:n] = d.classes[:n]
-        fr = Stream(depth=depth, grey=rgb, boxes=boxes, scores=scores, classes=classes,
+        fr = Stream(depth=depth, grey=rgb if hist else np.zeros((1, 1), np.uint8),
+                    boxes=boxes, scores=scores, classes=classes,
                     box_mask=np.arange(DET_CAP) < n,
                     position=np.zeros((DET_CAP, 3), np.float32), time=np.float32(0.1 * i),
                     linear=zeros3, angular=zeros3, dt=np.float32(0.1))
@@ -844,32 +905,47 @@ def bench_yolo(args, ctx) -> tuple[list[dict], dict | None]:
         t4 = time.perf_counter()
         return state, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t4 - t0), d, out
 
-    opts = ort.SessionOptions()
-    opts.intra_op_num_threads = args.ort_threads
-    opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
-    sessions = [("YoloDetector default", det.session),
-                ("allow_spinning = 0", ort.InferenceSession(
-                    str(model), sess_options=opts, providers=["CPUExecutionProvider"]))]
-    for label, session in sessions:
-        state = pl.init()
+    th = args.ort_threads
+    # (label, YoloDetector options, lexical mode); the first is the old default behaviour
+    configs = [
+        ("before: numpy resize, spinning on, exact lexical",
+         {"resize": "numpy", "spinning": True}, "exact"),
+        ("YoloDetector defaults, exact lexical", {}, "exact"),
+        ("YoloDetector defaults, fast lexical (sampled histograms)", {},
+         "fast, sampled histograms"),
+        ("YoloDetector defaults, fast lexical (no histograms)", {}, "fast, no histograms"),
+        ("spinning on, fast lexical (sampled histograms)", {"spinning": True},
+         "fast, sampled histograms"),
+    ]
+    dets = {}
+    for label, dopts, mode in configs:
+        key = tuple(sorted(dopts.items()))
+        if key not in dets:
+            dets[key] = YoloDetector(model, threads=th, providers=["CPUExecutionProvider"],
+                                     **dopts)
+        det = dets[key]
+        plm, img1 = frame_fn(mode)
+        hist = LEXICAL_MODES[mode].get("histograms", True)
+        state = plm.init()
         t0 = time.perf_counter()
-        state, _, _, _ = one(session, state, 0)  # compile (first session) + warm-up
+        state, _, _, _ = one(det, img1, state, 0, hist)  # compile + warm-up
         first = time.perf_counter() - t0
-        state, _, _, _ = one(session, state, 1)
+        state, _, _, _ = one(det, img1, state, 1, hist)
         stages = []
         for i in range(2, 2 + args.yolo_n):
-            state, st, d, out = one(session, state, i)
+            state, st, d, out = one(det, img1, state, i, hist)
             stages.append(st)
         st = np.array(stages)
         for j, nm in enumerate(names):
             r = {"part": "yolo", "session": label, "stage": nm,
                  "best_s": float(st[:, j].min()), "time_s": float(np.median(st[:, j])),
-                 "n": len(stages), "first_s": first}
+                 "n": len(stages), "first_s": first, "detector_options": det.session_options,
+                 "resize": det.resize, "lexical": mode}
             if j == len(names) - 1:
                 r.update(hz_best=1 / r["best_s"], hz_median=1 / r["time_s"], target=TARGET_HZ)
             rows.append(r)
         tok, trk, _ = out
-        info = {"providers": session.get_providers(), "intra_op_threads": args.ort_threads,
+        info = {"providers": det.session.get_providers(), "intra_op_threads": th,
                 "ort": ort.__version__, "detections": len(d.scores),
                 "people": sum(1 for nm in d.names if nm == "person"),
                 "confirmed": int(np.asarray(trk.confirmed).sum()),
@@ -920,7 +996,7 @@ def peers_table(rows, md: bool) -> str:
 
 
 def yolo_table(rows, md: bool) -> str:
-    headers = ["onnxruntime session", "stage", "best", "median", "Hz (best / median)",
+    headers = ["configuration", "stage", "best", "median", "Hz (best / median)",
                "target ≥ 10 Hz"]
     body = []
     for r in rows:
@@ -946,6 +1022,12 @@ def checks_text(checks) -> str:
                   f"by a nearer object for {100 * c['occluded']:.1f} % of the tokens, median "
                   f"position error of the others {100 * c['median_token_error_m']:.1f} cm "
                   "(against truth + 2 cm noise)")
+        if "median_diff_to_exact_m" in c:
+            s += (f", median distance of the token positions to the exact mode's "
+                  f"{100 * c['median_diff_to_exact_m']:.2f} cm")
+        if "hist_peak_within_30_of_exact" in c:
+            s += (f", histogram peak within 30 grey levels of the exact mode's for "
+                  f"{100 * c['hist_peak_within_30_of_exact']:.1f} % of the tokens")
         out.append(s)
     return "; ".join(out) + "."
 
@@ -1071,11 +1153,14 @@ def main(argv=None) -> int:
                f"{yinfo['detections']} detections, {yinfo['people']} people; "
                f"onnxruntime {yinfo['ort']} {', '.join(yinfo['providers'])}, "
                f"intra-op threads = {yinfo['intra_op_threads']}"
-               + (" on the GPU host's CPU" if args.gpu else "") + "; sessions: as "
-               "`YoloDetector(threads=2)` makes it, and the same with "
-               "`session.intra_op.allow_spinning = 0`; detections padded to "
-               f"{DET_CAP}; the JAX part is the fused per-frame function above with the RGB "
-               f"image converted to grey inside; {yinfo['frames']} frames per session after "
+               + (" on the GPU host's CPU" if args.gpu else "") + "; sessions: "
+               "`YoloDetector(threads=2)` with its defaults (inter-op threads 1, sequential, "
+               "ORT_ENABLE_ALL, `session.intra_op.allow_spinning = 0`, pre-processing by "
+               "`cv2.remap` into the planar tensor) and variants (first row: the previous "
+               "defaults, numpy resize and spinning on, exact lexical); detections padded to "
+               f"{DET_CAP}; the JAX part is the fused per-frame function above (RGB "
+               "converted to grey inside; no image passed without histograms) in the "
+               f"lexical mode named; {yinfo['frames']} frames per configuration after "
                "2 warm-up frames; image decoding from PNG not counted). Target: the "
                "thesis's 10 Hz (ch.6, YOLOv3-tiny on a Jetson Nano GPU; 1.4 Hz with YOLOv3)."),
                "", yolo_table(yolo_rows, md=True), ""]

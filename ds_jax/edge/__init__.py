@@ -16,6 +16,10 @@ On the workstation (needs jax and the ``onnx`` package; imported on first use)::
     edge.export_mlp(params, "confidence.onnx", manifest={"inputs": ["p", "n", "d", "r"],
                                                          "outputs": ["confidence"]})
 
+DeepSpatial's per-frame pipeline (YOLO detector, tokens, tracking, prediction) in numpy +
+onnxruntime: ``edge.SpatialPipeline(intrinsics, "yolov3-tiny.onnx").frame(rgb, depth, t)``
+(``ds_jax.edge._spatial``; no jax).
+
 Each model ``name.onnx`` gets a manifest ``name.manifest.json`` beside it (see
 :class:`Manifest`).
 """
@@ -43,6 +47,11 @@ _LAZY = {
     "exportable": ("._fuzzy_onnx", "exportable"),
     "SUPPORTED_TERMS": ("._fuzzy_onnx", "SUPPORTED_TERMS"),
     "SUPPORTED_DEFUZZIFIERS": ("._fuzzy_onnx", "SUPPORTED_DEFUZZIFIERS"),
+    # DeepSpatial per-frame pipeline, numpy + onnxruntime (no jax; loaded on first use)
+    "SpatialPipeline": ("._spatial", "SpatialPipeline"),
+    "spatial_tokens": ("._spatial", "tokens"),
+    "SpatialTracker": ("._spatial", "Tracker"),
+    "spatial_predict": ("._spatial", "predict"),
 }
 
 
@@ -73,6 +82,8 @@ __all__ = [
     "EdgeModel",
     "IOVariable",
     "Manifest",
+    "SpatialPipeline",
+    "SpatialTracker",
     "engine_manifest",
     "export_engine",
     "export_mlp",
@@ -81,5 +92,7 @@ __all__ = [
     "manifest_path",
     "onnx_summary",
     "read_manifest",
+    "spatial_predict",
+    "spatial_tokens",
     "write_manifest",
 ]

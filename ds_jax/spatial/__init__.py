@@ -6,7 +6,7 @@ visual odometry or given poses (``_egomotion``, ch.6 §II-B.1), trajectory metri
 (``_detector``, ``_darknet``), lexical analysis — tokens (``_lexical``, ch.6 eq.1-5),
 syntax analysis with both thesis matchers (``_syntax``, eq.6-8 corrected), our Kalman
 tracker (``_tracker``), prediction and collision alerts (``_prediction``, eq.9-10
-corrected), CLEAR-MOT / IDF1 (``_metrics``).
+corrected), CLEAR-MOT / IDF1 (``_metrics``), videos and top views of a run (``_video``).
 
 Names are imported lazily (PEP 562), so ``from ds_jax.spatial import YoloDetector`` works
 without JAX installed (the Jetson edge path); the JAX parts load on first use.
@@ -57,6 +57,7 @@ _EXPORTS = {
         "KalmanTracker", "SensorMotion", "StreamSummary", "SyntaxTracker", "SyntheticSequence",
         "TokenTracks", "Tracker", "frame_tokens", "iter_sequence", "make_tracker", "read_jsonl",
         "run_sequence", "token_records"),
+    "_video": ("VideoWriter", "annotate", "compose", "top_view", "write_video"),
     "_metrics": (
         "MOTData", "MOTSummary", "evaluate_mot", "iou_matrix", "mot_metrics", "read_mot",
         "tokens_without_velocity", "write_mot"),

@@ -9,7 +9,8 @@
                        [--intrinsics FX FY CX CY] [--cfg CFG] [--names NAMES] [--conf 0.25]
                        [--window 0.2] [--capacity 32] [--tracker kalman|syntax|none]
                        [--egomotion none|groundtruth|odometry|TRAJ.txt]
-                       [--horizons 1 3 5] [--max-frames N] [--mot OUT.txt] [--no-progress]
+                       [--horizons 1 3 5] [--max-frames N] [--mot OUT.txt]
+                       [--video OUT.mp4 [--video-fps FPS]] [--no-progress]
 
 ``frame`` runs the detector and the lexical analysis (thesis ch.6 §II-B.2) on one RGB-D
 frame (depth PNG of ``S`` units per metre: 1000 for millimetres, 5000 for TUM) and writes a
@@ -21,7 +22,9 @@ frame (x right, y down, z forward) or ``null`` without valid depth, ``position_s
 
 ``run`` processes a TUM or Redwood folder frame by frame (detector, lexical analysis,
 tracking, prediction at the horizons, collision flags) with a progress bar and writes one
-JSON line per frame (:func:`ds_jax.spatial._stream.run_sequence`).
+JSON line per frame (:func:`ds_jax.spatial._stream.run_sequence`); ``--video`` also writes
+each image with its tokens beside the Fig. 4-5 style top view (:mod:`ds_jax.spatial._video`;
+codec ``mp4v``, or PNG frames in ``OUT_frames/`` when OpenCV cannot open it).
 
 Errors in the user's files or values raise ``FileNotFoundError``/``ValueError``;
 ``ds_jax.cli.main`` turns them into one ``ds-jax: error: ...`` line and exit status 2
@@ -156,6 +159,11 @@ def add_parsers(subparsers) -> None:
                    help="stop after N frames")
     r.add_argument("--mot", metavar="OUT.txt",
                    help="also write the tracked tokens as MOTChallenge rows")
+    r.add_argument("--video", metavar="OUT.mp4",
+                   help="also write a video: each image with its tokens beside the top view "
+                   "(Figs. 4-5); PNG frames in OUT_frames/ if the mp4v codec is missing")
+    r.add_argument("--video-fps", type=_positive, default=None, metavar="FPS",
+                   help="video frame rate (default: from the timestamps)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.set_defaults(frame_handler=_cmd_run)
 
@@ -236,10 +244,11 @@ def _cmd_run(args) -> int:
                            layout=args.layout, window=args.window, capacity=args.capacity,
                            tracker=args.tracker, egomotion=ego, horizons=tuple(args.horizons),
                            max_frames=args.max_frames, progress=not args.no_progress,
-                           mot_out=args.mot)
+                           mot_out=args.mot, video=args.video, video_fps=args.video_fps)
     print(f"{summary.n_frames} frame(s), {summary.n_tokens} token(s), {summary.n_tracked} "
           f"tracked, {summary.n_alerts} frame(s) with a stop alert, "
-          f"{summary.seconds:.2f} s -> {args.out}")
+          f"{summary.seconds:.2f} s -> {args.out}"
+          + ("" if summary.video is None else f", video {summary.video}"))
     return 0
 
 

@@ -5,6 +5,15 @@ numpy + onnxruntime only — no JAX — so the JAX-free edge runtime (Jetson) re
 Pre-processing: RGB ``uint8 (H, W, 3)`` -> float32 ``[1, 3, h, w]`` in 0..1 by a plain
 bilinear resize to the network size (no letterbox), sampled the way darknet's
 ``resize_image`` samples (corner-aligned: output pixel ``c`` reads input ``c·(W-1)/(w-1)``).
+:meth:`YoloDetector.preprocess` does it in one pass per channel with ``cv2.remap`` on
+cached sample maps, written straight into the planar input tensor (``resize="cv2"``,
+default; within 1e-5 of the numpy reference :func:`resize_bilinear`, ``resize="numpy"``,
+which it falls back to when OpenCV is missing).
+
+Session options (:class:`YoloDetector`): intra-op threads (default: the usable cores),
+inter-op threads 1, sequential execution, graph optimisation ``ORT_ENABLE_ALL`` and
+``session.intra_op.allow_spinning`` (default off: spinning worker threads would compete
+with the rest of the per-frame pipeline for the cores after each run).
 
 Output layouts (``layout=``):
 
@@ -223,7 +232,14 @@ class YoloDetector:
         TensorRT -> CUDA -> CPU, in that order.
       layout: ``"darknet"`` | ``"yolov5"`` | ``"yolov8"`` (module docstring).
       input_size: ``(h, w)`` network input when the model's is dynamic and no cfg says it.
-      threads: onnxruntime intra-op threads (default: onnxruntime's choice).
+      threads: onnxruntime intra-op threads (default: the usable cores,
+        ``len(os.sched_getaffinity(0))``).
+      inter_op_threads: onnxruntime inter-op threads (default 1; sequential execution).
+      spinning: ``session.intra_op.allow_spinning`` (default False: worker threads sleep
+        between runs instead of spinning; True is onnxruntime's own default).
+      optimization: graph optimisation level ``"all"`` (default, ``ORT_ENABLE_ALL``),
+        ``"extended"``, ``"basic"`` or ``"none"``.
+      resize: ``"cv2"`` (default; one ``cv2.remap`` pass per channel) or ``"numpy"``.
 
     Raises ``ValueError`` naming the file when the model is missing or onnxruntime cannot
     load it, and for inconsistent options.
@@ -237,7 +253,8 @@ class YoloDetector:
 
     def __init__(self, model_path, *, cfg=None, names=None, conf_threshold: float = 0.25,
                  nms_threshold: float = 0.45, providers=None, layout: str = "darknet",
-                 input_size=None, threads: int | None = None):
+                 input_size=None, threads: int | None = None, inter_op_threads: int = 1,
+                 spinning: bool = False, optimization: str = "all", resize: str = "cv2"):
         import onnxruntime as ort
 
         if layout not in LAYOUTS:
@@ -255,9 +272,39 @@ class YoloDetector:
         if providers is None:
             avail = ort.get_available_providers()
             providers = [p for p in PROVIDER_PREFERENCE if p in avail] or avail
+        levels = {"all": ort.GraphOptimizationLevel.ORT_ENABLE_ALL,
+                  "extended": ort.GraphOptimizationLevel.ORT_ENABLE_EXTENDED,
+                  "basic": ort.GraphOptimizationLevel.ORT_ENABLE_BASIC,
+                  "none": ort.GraphOptimizationLevel.ORT_DISABLE_ALL}
+        if optimization not in levels:
+            raise ValueError(f"optimization: expected one of {tuple(levels)}, got "
+                             f"{optimization!r}")
+        if resize not in ("cv2", "numpy"):
+            raise ValueError(f"resize: expected 'cv2' or 'numpy', got {resize!r}")
+        if threads is None:
+            threads = _usable_cores()
+        for name, v in (("threads", threads), ("inter_op_threads", inter_op_threads)):
+            if not (isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= 1):
+                raise ValueError(f"{name}: expected an integer >= 1, got {v!r}")
+        if not isinstance(spinning, (bool, np.bool_)):
+            raise TypeError(f"spinning: expected a bool, got {type(spinning).__name__}")
         opts = ort.SessionOptions()
-        if threads is not None:
-            opts.intra_op_num_threads = int(threads)
+        opts.intra_op_num_threads = int(threads)
+        opts.inter_op_num_threads = int(inter_op_threads)
+        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        opts.graph_optimization_level = levels[optimization]
+        opts.add_session_config_entry("session.intra_op.allow_spinning",
+                                      "1" if spinning else "0")
+        self.session_options = {"threads": int(threads),
+                                "inter_op_threads": int(inter_op_threads),
+                                "spinning": bool(spinning), "optimization": optimization}
+        if resize == "cv2":
+            try:
+                import cv2  # noqa: F401
+            except ImportError:
+                resize = "numpy"
+        self.resize = resize
+        self._maps = {}
         try:
             self.session = ort.InferenceSession(str(self.model_path), sess_options=opts,
                                                 providers=list(providers))
@@ -328,8 +375,27 @@ class YoloDetector:
     def preprocess(self, image_rgb) -> np.ndarray:
         """``uint8 (H, W, 3)`` RGB -> float32 ``[1, 3, net_h, net_w]`` in 0..1."""
         img = _check_image(image_rgb)
-        x = resize_bilinear(img, *self.net_hw) * np.float32(1.0 / 255.0)
-        return np.ascontiguousarray(x.transpose(2, 0, 1)[None])
+        if self.resize == "numpy":
+            x = resize_bilinear(img, *self.net_hw) * np.float32(1.0 / 255.0)
+            return np.ascontiguousarray(x.transpose(2, 0, 1)[None])
+        import cv2
+
+        h_in, w_in = img.shape[:2]
+        h, w = self.net_hw
+        maps = self._maps.get((h_in, w_in))
+        if maps is None:  # corner-aligned sample coordinates, as resize_bilinear
+            sx = np.arange(w) * ((w_in - 1) / (w - 1)) if w > 1 else np.zeros(w)
+            sy = np.arange(h) * ((h_in - 1) / (h - 1)) if h > 1 else np.zeros(h)
+            mx = np.ascontiguousarray(np.broadcast_to(sx.astype(np.float32)[None], (h, w)))
+            my = np.ascontiguousarray(np.broadcast_to(sy.astype(np.float32)[:, None], (h, w)))
+            maps = self._maps[(h_in, w_in)] = (mx, my)
+        f = img.transpose(2, 0, 1).astype(np.float32)  # planar (3, H, W), one copy
+        out = np.empty((1, 3, h, w), np.float32)
+        for c in range(3):
+            cv2.remap(f[c], maps[0], maps[1], cv2.INTER_LINEAR, dst=out[0, c],
+                      borderMode=cv2.BORDER_REPLICATE)
+        out *= np.float32(1.0 / 255.0)
+        return out
 
     def raw(self, image_rgb) -> list[np.ndarray]:
         """The model's raw outputs for one image (list in output order)."""
@@ -410,6 +476,13 @@ class YoloDetector:
         return self.select(*self.candidates(outs), img.shape[:2])
 
     __call__ = detect
+
+
+def _usable_cores() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
 
 
 def _check_fraction(name, v, upper_ok):

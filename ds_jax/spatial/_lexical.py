@@ -49,6 +49,21 @@ boxes):
   box's bins. Exact, and about ``H·W / (2·(tile-1)·(H+W))`` times fewer scatter updates per
   box than a full masked bincount (≈ 9× for 640×480 with ``tile = 16``; measured 20 ms vs
   120 ms for K = 32 on the 2-core CPU).
+
+Fast modes (for >= 1,000 frames/s on a 2-core CPU; the exact modes above touch every pixel of
+the frame, ~1 ms for 640x480 there):
+
+* ``samples=S`` (3D centre): instead of every pixel of the central window, a grid of at most
+  ``S x S`` pixels of it: along each axis with ``n`` window pixels starting at ``a`` and
+  ``m = min(n, S)`` samples, sample ``t = 0..m-1`` is pixel ``a + ((2t + 1)·n) // (2m)``
+  (the pixel holding the centre of the t-th of m equal parts; integer arithmetic). A window
+  of at most ``S`` rows and ``S`` columns is therefore averaged exactly; a larger one from a
+  regular subsample. ``n_valid`` counts the sampled valid points. Cost ``O(K·S²)`` gathers.
+* ``hist_samples=S`` (histogram): the same grid over the whole box, ``np.bincount`` of the
+  sampled grey levels; ``hist_peak`` is the argmax of that sampled histogram. ``hist_sum``
+  is always the exact pixel count of the clipped box (the sum of the full histogram).
+* ``histograms=False``: no histogram; ``hist_peak = -1`` (ch.5's matcher then sees equal
+  peaks), ``hist_sum`` still the box's pixel count.
 """
 
 from __future__ import annotations
@@ -79,7 +94,7 @@ class Tokens(NamedTuple):
     position_sensor: jax.Array  # (K, 3) same point, sensor frame x fwd, y left, z up [m]
     valid3d: jax.Array  # (K,) bool, at least one valid depth point in the window
     n_valid: jax.Array  # (K,) int32 valid depth points averaged
-    hist_peak: jax.Array  # (K,) int32 argmax grey bin of the box (0..255)
+    hist_peak: jax.Array  # (K,) int32 argmax grey bin of the box (0..255; -1 = not computed)
     hist_sum: jax.Array  # (K,) int32 sum of the box histogram (= pixels in the box)
     life_time: jax.Array  # (K,) [s], 0 here; updated by the tracker
     mask: jax.Array  # (K,) bool
@@ -182,11 +197,57 @@ def _box_histograms(grey, ra, rb, ca, cb, ok, tile):
     return hist.at[kk, vals].add(wgt)
 
 
+def _grid(a, b, ok, s):
+    """Sample indices ``(K, s)`` int32 and validity ``(K, s)`` of the inclusive ranges
+    ``a..b`` (at most ``s`` samples each; see the module docstring, "Fast modes")."""
+    n = jnp.where(ok, b - a + 1, 0)
+    m = jnp.minimum(n, s)
+    t = jnp.arange(s, dtype=jnp.int32)[None, :]
+    idx = a[:, None] + ((2 * t + 1) * n[:, None]) // jnp.maximum(2 * m[:, None], 1)
+    return idx, t < m[:, None]
+
+
+def _sampled_window_sums(depth, wra, wrb, wca, wcb, win_ok, fx, fy, cx, cy, s):
+    """(n, Σx, Σy, Σz) of the valid depth points on the sample grid of each window."""
+    h, w = depth.shape
+    ri, rv = _grid(wra, wrb, win_ok, s)  # (K, s)
+    ci, cv = _grid(wca, wcb, win_ok, s)
+    ri, ci = jnp.clip(ri, 0, h - 1), jnp.clip(ci, 0, w - 1)
+    z = depth[ri[:, :, None], ci[:, None, :]]  # (K, s, s)
+    ok = rv[:, :, None] & cv[:, None, :] & jnp.isfinite(z) & (z > 0)
+    z = jnp.where(ok, z, 0.0)
+    fdt = depth.dtype
+    yw = (ri.astype(fdt) - cy) / fy  # (K, s)
+    xw = (ci.astype(fdt) - cx) / fx
+    n = jnp.sum(ok, axis=(1, 2)).astype(fdt)
+    s_z = jnp.sum(z, axis=(1, 2))
+    s_x = jnp.sum(z * xw[:, None, :], axis=(1, 2))
+    s_y = jnp.sum(z * yw[:, :, None], axis=(1, 2))
+    return n, s_x, s_y, s_z
+
+
+def _sampled_histograms(grey, ra, rb, ca, cb, ok, s):
+    """``(K, 256)`` int32 histograms of the sample grid of each box (``ok`` False: zeros);
+    ``grey`` may be RGB ``(H, W, 3)``: only the samples are converted."""
+    h, w = grey.shape[:2]
+    k = ra.shape[0]
+    ri, rv = _grid(ra, rb, ok, s)
+    ci, cv = _grid(ca, cb, ok, s)
+    g = grey[jnp.clip(ri, 0, h - 1)[:, :, None], jnp.clip(ci, 0, w - 1)[:, None, :]]
+    if g.ndim == 4:
+        g = rgb_to_grey(g)
+    wgt = (rv[:, :, None] & cv[:, None, :]).astype(jnp.int32).reshape(k, -1)
+    kk = jnp.broadcast_to(jnp.arange(k, dtype=jnp.int32)[:, None], wgt.shape)
+    return jnp.zeros((k, N_BINS), jnp.int32).at[kk, g.reshape(k, -1).astype(jnp.int32)].add(wgt)
+
+
 # ------------------------------------------------------------------------------- core
 
 
 def lexical_tokens(depth, grey, boxes, scores, classes, box_mask, intrinsics,
-                   window=DEFAULT_WINDOW, *, tile: int = DEFAULT_TILE) -> Tokens:
+                   window=DEFAULT_WINDOW, *, tile: int = DEFAULT_TILE,
+                   samples: int | None = None, histograms: bool = True,
+                   hist_samples: int | None = None) -> Tokens:
     """Tokens of ONE frame (pure, unchecked; jit with :data:`lexical_core`, vmap over frames).
 
     Args:
@@ -198,6 +259,11 @@ def lexical_tokens(depth, grey, boxes, scores, classes, box_mask, intrinsics,
       intrinsics: ``(4,)`` fx, fy, cx, cy [pixels].
       window: central window fraction of height and width (ch.6: 0.2; ch.5 Alg.1: 0.6).
       tile: static tile size of the integral histogram.
+      samples: static; None = every window pixel (exact), S = at most S x S grid samples of
+        the window ("Fast modes" in the module docstring).
+      histograms: static; False = no histogram (``hist_peak`` = -1; ``grey`` unused, may be
+        any array).
+      hist_samples: static; None = exact histogram of every box pixel, S = of an S x S grid.
 
     Returns:
       :class:`Tokens` with K entries.
@@ -206,8 +272,8 @@ def lexical_tokens(depth, grey, boxes, scores, classes, box_mask, intrinsics,
     fdt = depth.dtype if jnp.issubdtype(depth.dtype, jnp.floating) else jnp.float32
     depth = depth.astype(fdt)
     grey = jnp.asarray(grey)
-    if grey.ndim == 3:
-        grey = rgb_to_grey(grey)
+    if histograms and hist_samples is None and grey.ndim == 3:
+        grey = rgb_to_grey(grey)  # (the sampled histogram converts its samples only)
     h, w = depth.shape
     boxes = jnp.asarray(boxes, fdt)
     box_mask = jnp.asarray(box_mask, bool)
@@ -232,31 +298,41 @@ def lexical_tokens(depth, grey, boxes, scores, classes, box_mask, intrinsics,
     wra, wrb, wrok = _span(vc - half * bh, vc + half * bh, h, nonempty)
     wca, wcb, wcok = _span(uc - half * bw, uc + half * bw, w, nonempty)
     win_ok = wrok & wcok
-    rmask = _range_mask(wra, wrb, win_ok, h).astype(fdt)  # (K, H)
-    cmask = _range_mask(wca, wcb, win_ok, w).astype(fdt)  # (K, W)
-
     # ch.6 eq.1-4 (corrected: divide by the count of valid points)
-    valid = jnp.isfinite(depth) & (depth > 0)
-    z = jnp.where(valid, depth, 0.0)
-    ii = jnp.arange(h, dtype=fdt)
-    jj = jnp.arange(w, dtype=fdt)
-    a_n = rmask @ valid.astype(fdt)  # (K, W) valid count per column
-    a_z = rmask @ z  # (K, W) Σ z per column
-    a_y = (rmask * ((ii - cy) / fy)[None, :]) @ z  # (K, W) Σ y per column
-    xw = ((jj - cx) / fx)[None, :]
-    n = jnp.sum(cmask * a_n, axis=1)
-    s_z = jnp.sum(cmask * a_z, axis=1)
-    s_x = jnp.sum(cmask * xw * a_z, axis=1)
-    s_y = jnp.sum(cmask * a_y, axis=1)
+    if samples is None:
+        rmask = _range_mask(wra, wrb, win_ok, h).astype(fdt)  # (K, H)
+        cmask = _range_mask(wca, wcb, win_ok, w).astype(fdt)  # (K, W)
+        valid = jnp.isfinite(depth) & (depth > 0)
+        z = jnp.where(valid, depth, 0.0)
+        ii = jnp.arange(h, dtype=fdt)
+        jj = jnp.arange(w, dtype=fdt)
+        a_n = rmask @ valid.astype(fdt)  # (K, W) valid count per column
+        a_z = rmask @ z  # (K, W) Σ z per column
+        a_y = (rmask * ((ii - cy) / fy)[None, :]) @ z  # (K, W) Σ y per column
+        xw = ((jj - cx) / fx)[None, :]
+        n = jnp.sum(cmask * a_n, axis=1)
+        s_z = jnp.sum(cmask * a_z, axis=1)
+        s_x = jnp.sum(cmask * xw * a_z, axis=1)
+        s_y = jnp.sum(cmask * a_y, axis=1)
+    else:
+        n, s_x, s_y, s_z = _sampled_window_sums(depth, wra, wrb, wca, wcb, win_ok, fx, fy,
+                                                cx, cy, int(samples))
     n_valid = jnp.round(n).astype(jnp.int32)
     valid3d = n_valid > 0
     inv = jnp.where(valid3d, 1.0 / jnp.where(valid3d, n, 1.0), 0.0)
     pos = jnp.stack([s_x * inv, s_y * inv, s_z * inv], axis=1)  # camera frame
     pos_s = jnp.stack([pos[:, 2], -pos[:, 0], -pos[:, 1]], axis=1)  # x fwd, y left, z up
 
-    hist = _box_histograms(grey, ra, rb, ca, cb, box_ok, tile)
-    peak = jnp.argmax(hist, axis=1).astype(jnp.int32)
-    total = jnp.sum(hist, axis=1).astype(jnp.int32)
+    # the sum of the full histogram = the clipped box's pixel count (exact in every mode)
+    total = jnp.where(box_ok, (rb - ra + 1) * (cb - ca + 1), 0).astype(jnp.int32)
+    if not histograms:
+        peak = jnp.full(ra.shape, -1, jnp.int32)
+    else:
+        if hist_samples is None:
+            hist = _box_histograms(grey, ra, rb, ca, cb, box_ok, tile)
+        else:
+            hist = _sampled_histograms(grey, ra, rb, ca, cb, box_ok, int(hist_samples))
+        peak = jnp.where(box_ok, jnp.argmax(hist, axis=1).astype(jnp.int32), 0)
 
     m = box_mask
     zf = jnp.zeros((), fdt)
@@ -270,14 +346,15 @@ def lexical_tokens(depth, grey, boxes, scores, classes, box_mask, intrinsics,
         position_sensor=pos_s,
         valid3d=valid3d,
         n_valid=n_valid,
-        hist_peak=jnp.where(box_ok, peak, 0),
+        hist_peak=peak,
         hist_sum=total,
         life_time=jnp.zeros(m.shape, fdt),
         mask=m,
     )
 
 
-lexical_core = jax.jit(lexical_tokens, static_argnames=("tile",))
+lexical_core = jax.jit(lexical_tokens,
+                       static_argnames=("tile", "samples", "histograms", "hist_samples"))
 lexical_core.__doc__ = "Jitted :func:`lexical_tokens` (one frame; ``jax.vmap`` for batches)."
 
 
@@ -350,7 +427,8 @@ def _check_boxes(boxes, scores, classes, box_mask):
 
 def lexical_analysis(depth, image, boxes, scores, classes, intrinsics, *, box_mask=None,
                      window: float = DEFAULT_WINDOW, capacity: int | None = None,
-                     tile: int = DEFAULT_TILE) -> Tokens:
+                     tile: int = DEFAULT_TILE, samples: int | None = None,
+                     histograms: bool = True, hist_samples: int | None = None) -> Tokens:
     """Validated lexical analysis of one RGB-D frame (ch.5 §3.1, ch.6 §II-B.2).
 
     Args:
@@ -363,6 +441,10 @@ def lexical_analysis(depth, image, boxes, scores, classes, intrinsics, *, box_ma
       window: central window fraction of box height and width (``0 < window <= 1``).
       capacity: pad to this many boxes (static; the same capacity never retraces).
       tile: integral-histogram tile size (static, ``>= 2``).
+      samples: None (exact: every window pixel) or ``S >= 1``: the 3D centre from at most
+        ``S x S`` grid samples of the window (exact for windows of <= S rows and columns).
+      histograms: False skips the grey histogram (``hist_peak`` = -1).
+      hist_samples: None (exact histogram) or ``S >= 1``: histogram of an ``S x S`` grid.
 
     Returns:
       :class:`Tokens` with ``capacity`` (or K) entries; padding has ``mask`` False.
@@ -385,6 +467,11 @@ def lexical_analysis(depth, image, boxes, scores, classes, intrinsics, *, box_ma
         raise ValueError(f"window: expected a fraction in (0, 1], got {window!r}")
     if int(tile) < 2:
         raise ValueError(f"tile: expected an integer >= 2, got {tile!r}")
+    for name, v in (("samples", samples), ("hist_samples", hist_samples)):
+        if v is not None and not (isinstance(v, (int, np.integer)) and v >= 1):
+            raise ValueError(f"{name}: expected None or an integer >= 1, got {v!r}")
+    if not isinstance(histograms, (bool, np.bool_)):
+        raise TypeError(f"histograms: expected a bool, got {type(histograms).__name__}")
     k = b.shape[0]
     cap = k if capacity is None else int(capacity)
     if cap < k:
@@ -399,7 +486,9 @@ def lexical_analysis(depth, image, boxes, scores, classes, intrinsics, *, box_ma
     pm[:k] = m
     return lexical_core(jnp.asarray(d), jnp.asarray(im), jnp.asarray(pb), jnp.asarray(ps),
                         jnp.asarray(pc), jnp.asarray(pm), jnp.asarray(kin), float(window),
-                        tile=int(tile))
+                        tile=int(tile), samples=None if samples is None else int(samples),
+                        histograms=bool(histograms),
+                        hist_samples=None if hist_samples is None else int(hist_samples))
 
 
 def lexical_from_detections(detections, depth, image, intrinsics, *, capacity: int = 32,

@@ -52,6 +52,7 @@ import json
 import math
 import os
 import pathlib
+import sys
 import time as _time
 from collections.abc import Iterator, Sequence
 from typing import NamedTuple, Protocol
@@ -586,6 +587,8 @@ class StreamSummary(NamedTuple):
     n_alerts: int  # frames with a stop (alert)
     seconds: float  # wall time of the loop
     out: pathlib.Path | None  # the JSON lines file
+    video: pathlib.Path | None = None  # the video (or its PNG frames folder), if asked
+    skipped: tuple = ()  # indices of the frames skipped as unreadable or invalid
 
 
 def _intrinsics_for(source, intrinsics, first: Frame):
@@ -637,8 +640,15 @@ def iter_sequence(source, model=None, *, intrinsics=None, layout: str = "auto",
                   prediction_params: _prediction.PredictionParams = (
                       _prediction.DEFAULT_PREDICTION),
                   max_frames: int | None = None, with_truth: bool = False,
-                  progress: bool = False) -> Iterator[dict]:
-    """The per-frame records of a sequence, one dict per frame (see :func:`run_sequence`)."""
+                  progress: bool = False, on_error: str = "skip",
+                  skipped: list | None = None) -> Iterator[dict]:
+    """The per-frame records of a sequence, one dict per frame (see :func:`run_sequence`).
+
+    ``on_error="skip"``: a frame after the first that cannot be read or is invalid (corrupt
+    or missing image, size mismatch) is reported on stderr and skipped (its index appended
+    to ``skipped`` if given); ``"raise"``: the error propagates."""
+    if on_error not in ("skip", "raise"):
+        raise ValueError(f"on_error: expected 'skip' or 'raise', got {on_error!r}")
     if isinstance(source, (str, os.PathLike)):
         source = open_rgbd(source, layout)
     try:
@@ -680,8 +690,19 @@ def iter_sequence(source, model=None, *, intrinsics=None, layout: str = "auto",
     prev, prev_pose, t_start, t_prev = None, None, None, None
     try:
         for i in range(n_total):
-            frame = first if i == 0 else source[i]
-            check_frame(frame, f"source[{i}]")
+            try:
+                frame = first if i == 0 else source[i]
+                check_frame(frame, f"source[{i}]")
+            except (ValueError, OSError) as e:  # corrupt / missing image, size mismatch
+                if on_error == "raise" or i == 0:
+                    raise
+                print(f"deepspatial: skipping frame {i}: {type(e).__name__}: {e}",
+                      file=sys.stderr)
+                if skipped is not None:
+                    skipped.append(i)
+                if bar is not None:
+                    bar.update(1)
+                continue
             ts = float(frame.timestamp)
             if t_start is None:
                 t_start = ts
@@ -751,7 +772,9 @@ def run_sequence(source, model=None, *, out_jsonl: PathLike | None = None,
                  horizons=_prediction.DEFAULT_HORIZONS,
                  prediction_params: _prediction.PredictionParams = _prediction.DEFAULT_PREDICTION,
                  max_frames: int | None = None, with_truth: bool = False,
-                 progress: bool = True, mot_out: PathLike | None = None) -> StreamSummary:
+                 progress: bool = True, mot_out: PathLike | None = None,
+                 video: PathLike | None = None, video_fps: float | None = None,
+                 on_error: str = "skip") -> StreamSummary:
     """Runs the DeepSpatial pipeline over a sequence and writes one JSON line per frame.
 
     Args:
@@ -776,6 +799,12 @@ def run_sequence(source, model=None, *, out_jsonl: PathLike | None = None,
             (synthetic sources). progress: tqdm bar on stderr.
         mot_out: also write the tracked tokens as MOTChallenge rows (frame and id 1-based,
             box, score, sensor-frame position).
+        video: also write a video of the run (``.mp4``, codec ``mp4v``; PNG frames in
+            ``<stem>_frames/`` when the codec is missing): each frame's image with the
+            tokens beside the Fig. 4-5 style top view (:mod:`._video`).
+        video_fps: its frame rate (default: from the timestamps, else 10).
+        on_error: ``"skip"`` (default): a corrupt or invalid frame after the first is
+            reported on stderr and skipped (:attr:`StreamSummary.skipped`); ``"raise"``.
 
     Returns:
         :class:`StreamSummary`.
@@ -789,11 +818,21 @@ def run_sequence(source, model=None, *, out_jsonl: PathLike | None = None,
     fh = None
     n_frames = n_tokens = n_tracked = n_alerts = 0
     mot_rows = []
+    vw = None
+    if video is not None:
+        from ._video import VideoWriter, compose
+
+        if isinstance(source, (str, os.PathLike)):
+            source = open_rgbd(source, layout)  # opened once: the video re-reads frames
+        vw = VideoWriter(video, 10.0 if video_fps is None else float(video_fps))
+    t_first = None
+    skipped: list[int] = []
     it = iter_sequence(source, model, intrinsics=intrinsics, layout=layout,
                        detections=detections, cfg=cfg, names=names, conf=conf, window=window,
                        capacity=capacity, tracker=tracker, egomotion=egomotion,
                        horizons=horizons, prediction_params=prediction_params,
-                       max_frames=max_frames, with_truth=with_truth, progress=progress)
+                       max_frames=max_frames, with_truth=with_truth, progress=progress,
+                       on_error=on_error, skipped=skipped)
     try:
         for rec in it:
             if fh is None and out is not None:
@@ -801,6 +840,16 @@ def run_sequence(source, model=None, *, out_jsonl: PathLike | None = None,
                 fh = out.open("w", encoding="utf-8")
             if fh is not None:
                 fh.write(json.dumps(rec, allow_nan=False) + "\n")
+            if vw is not None:
+                if video_fps is None and rec["frame"] == 1 and rec["time"] > 0:
+                    vw.fps = 1.0 / rec["time"]  # from the first interval, before opening
+                if rec["frame"] == 0:
+                    t_first = compose(source[0].rgb, rec)  # held until the rate is known
+                else:
+                    if t_first is not None:
+                        vw.write(t_first)
+                        t_first = None
+                    vw.write(compose(source[rec["frame"]].rgb, rec))
             n_frames += 1
             n_tokens += rec["n_tokens"]
             n_alerts += int(bool(rec["stop"]))
@@ -811,9 +860,13 @@ def run_sequence(source, model=None, *, out_jsonl: PathLike | None = None,
                     xyz = tk["position_sensor"] or [-1.0, -1.0, -1.0]
                     mot_rows.append((rec["frame"] + 1, tk["id"] + 1, x0, y0, x1 - x0, y1 - y0,
                                      tk["probability"], *xyz))
+        if vw is not None and t_first is not None:  # a one-frame run
+            vw.write(t_first)
     finally:
         if fh is not None:
             fh.close()
+        if vw is not None:
+            vw.close()
     if mot_out is not None:
         from ._metrics import write_mot
 
@@ -821,7 +874,8 @@ def run_sequence(source, model=None, *, out_jsonl: PathLike | None = None,
         write_mot(mot_out, a[:, 0].astype(int), a[:, 1].astype(int), a[:, 2:6], conf=a[:, 6],
                   xyz=a[:, 7:10])
     return StreamSummary(n_frames, n_tokens, n_tracked, n_alerts,
-                         _time.perf_counter() - t0, out)
+                         _time.perf_counter() - t0, out, None if vw is None else vw.path,
+                         tuple(skipped))
 
 
 def read_jsonl(path: PathLike) -> list[dict]:

@@ -29,9 +29,10 @@ Association
 * Class consistency: a track only takes detections of the class it was born with.
 * Cost ``d² + ln det S`` (the negative log-likelihood up to a constant, so a young track
   with a wide ``S`` does not outbid a mature one).
-* **Greedy best-first assignment**, not Hungarian: ``lax.fori_loop`` over ``min(T, K)``
-  steps, each taking the globally cheapest gated (track, detection) pair whose track and
-  detection are still free (ties: lowest track index, then lowest detection index).
+* **Greedy best-first assignment**, not Hungarian: the result of taking, ``min(T, K)``
+  times, the globally cheapest gated (track, detection) pair whose track and detection are
+  still free (ties: lowest track index, then lowest detection index); computed in rounds of
+  mutually-cheapest pairs (:func:`greedy_assign`), with the same result.
   Limits: greedy is optimal when the cheapest pair of every conflict is also in the optimal
   assignment; it can differ from the minimum-total-cost assignment when one track's best
   detection is slightly better for a second track whose alternative lies outside its gate
@@ -158,8 +159,15 @@ def _to_current_frame(x, P, motion):
 def greedy_assign(cost, valid):
     """Greedy best-first assignment (pure; jittable).
 
-    Repeats ``min(T, K)`` times: take the cheapest ``valid`` pair whose row and column are
-    both still free (ties: lowest row, then lowest column).
+    The result of repeating ``min(T, K)`` times: take the cheapest ``valid`` pair whose row
+    and column are both still free (ties: lowest row, then lowest column).
+
+    Computed in rounds: each round takes at once every free pair that is the cheapest of
+    its row and of its column under the order (cost, row, column). Sequential greedy takes
+    exactly those pairs too (the pairs of a round share no row or column, and a pair that
+    is cheapest in its row and column stays available until greedy takes it), so the result
+    is identical; well-separated targets need one or two rounds instead of ``min(T, K)``
+    sequential steps.
 
     Args:
         cost: (T, K) float. valid: (T, K) bool (gated pairs).
@@ -174,21 +182,40 @@ def greedy_assign(cost, valid):
     if nt == 0 or nk == 0:
         return r2c, c2r
     c0 = jnp.where(valid, cost, jnp.inf)
+    rows = jnp.arange(nt, dtype=jnp.int32)
+    cols = jnp.arange(nk, dtype=jnp.int32)
 
-    def body(_, carry):
-        c, r2c, c2r = carry
-        flat = jnp.argmin(c)
-        r, k = flat // nk, flat % nk
-        ok = jnp.isfinite(c[r, k])
-        r2c = r2c.at[r].set(jnp.where(ok, k, r2c[r]).astype(jnp.int32))
-        c2r = c2r.at[k].set(jnp.where(ok, r, c2r[k]).astype(jnp.int32))
-        rows = jnp.arange(nt)[:, None] == r
-        cols = jnp.arange(nk)[None, :] == k
-        c = jnp.where(ok & (rows | cols), jnp.inf, c)
-        return c, r2c, c2r
+    def body(carry):
+        c, r2c, c2r, _ = carry
+        rbest = jnp.argmin(c, axis=1).astype(jnp.int32)  # (T,) lowest column on ties
+        cbest = jnp.argmin(c, axis=0).astype(jnp.int32)  # (K,) lowest row on ties
+        pick_r = (cbest[rbest] == rows) & jnp.isfinite(c[rows, rbest])
+        pick_c = pick_r[cbest] & (rbest[cbest] == cols)
+        r2c = jnp.where(pick_r, rbest, r2c)
+        c2r = jnp.where(pick_c, cbest, c2r)
+        c = jnp.where(pick_r[:, None] | pick_c[None, :], jnp.inf, c)
+        return c, r2c, c2r, jnp.any(pick_r)
 
-    _, r2c, c2r = jax.lax.fori_loop(0, min(nt, nk), body, (c0, r2c, c2r))
+    _, r2c, c2r, _ = jax.lax.while_loop(lambda carry: carry[3], body,
+                                        (c0, r2c, c2r, jnp.asarray(True)))
     return r2c, c2r
+
+
+def _inv_logdet_3x3(S):
+    """Inverse and log-determinant of symmetric positive-definite (T, 3, 3) matrices
+    (closed form: adjugate / determinant; cheaper than batched LU on the CPU)."""
+    a, b, c = S[:, 0, 0], S[:, 0, 1], S[:, 0, 2]
+    d, e, f = S[:, 1, 1], S[:, 1, 2], S[:, 2, 2]
+    A = d * f - e * e
+    B = c * e - b * f
+    C = b * e - c * d
+    det = a * A + b * B + c * C
+    D = a * f - c * c
+    E = b * c - a * e
+    G = a * d - b * b
+    adj = jnp.stack([jnp.stack([A, B, C], -1), jnp.stack([B, D, E], -1),
+                     jnp.stack([C, E, G], -1)], -2)
+    return adj / det[:, None, None], jnp.log(det)
 
 
 # ------------------------------------------------------------------------------ core
@@ -244,8 +271,7 @@ def tracker_step(params: TrackerParams, state: TrackState, position, cls, mask, 
     r_var = jnp.asarray(params.meas_std, dtype) ** 2
     S = P[:, :3, :3] + r_var * jnp.eye(3, dtype=dtype)[None]
     S = 0.5 * (S + jnp.swapaxes(S, 1, 2))
-    Sinv = jnp.linalg.inv(S)
-    _, logdet = jnp.linalg.slogdet(S)
+    Sinv, logdet = _inv_logdet_3x3(S)
     y = z[None, :, :] - x[:, None, :3]  # (T, K, 3)
     d2 = jnp.einsum("tki,tij,tkj->tk", y, Sinv, y)
     valid = (active[:, None] & mask[None, :] & (state.cls[:, None] == cls[None, :])

@@ -247,6 +247,7 @@ def score(records, cfg) -> dict:
 
     gf, gi, gb, hf, hi, hb = [], [], [], [], [], []
     verr, has_v = [], []
+    vtok = []  # (frame, token index, velocity error): for the common-token comparison
     per_obj = {}  # gt id -> lists (alert, distance, predicted distance)
     n_dyn = 0
     for r in records:
@@ -255,7 +256,8 @@ def score(records, cfg) -> dict:
         for g in gts:
             x0, y0, x1, y1 = g["box"]
             gf.append(f), gi.append(g["id"] + 1), gb.append((x0, y0, x1 - x0, y1 - y0))
-        toks = [t for t in r["tokens"] if t.get("id") is not None]
+        idx = [j for j, t in enumerate(r["tokens"]) if t.get("id") is not None]
+        toks = [r["tokens"][j] for j in idx]
         for t in r["tokens"]:
             if t["dynamic"] and t["position_sensor"] is not None:
                 n_dyn += 1
@@ -277,6 +279,7 @@ def score(records, cfg) -> dict:
                 if t.get("velocity") is not None:
                     verr.append(float(np.hypot(*(np.subtract(t["velocity"][:2],
                                                              g["velocity_sensor"][:2])))))
+                    vtok.append((r["frame"], idx[a], verr[-1]))
                 col = t.get("collision") or {}
                 alert = bool(t.get("alert", False)) or any(col.get(str(k), False)
                                                           for k in ("1", "3", "5"))
@@ -303,8 +306,25 @@ def score(records, cfg) -> dict:
         "vel_err": float(np.mean(verr)) if verr else float("nan"), "n_vel": len(verr),
         "no_velocity_pct": 100 * tokens_without_velocity(np.array(has_v)) if has_v
         else float("nan"),
-        "tokens_per_s": n_dyn / duration, "anticipation": antic,
+        "tokens_per_s": n_dyn / duration, "anticipation": antic, "vel_tokens": vtok,
     }
+
+
+def common_velocity_error(a: dict, b: dict) -> tuple[float, float, int]:
+    """Mean velocity errors of two runs of the SAME detections (two trackers) over the
+    tokens to which BOTH gave a velocity matched to the same ground truth: ``(a, b, n)``.
+
+    Each run's own ``vel_err`` averages over its own tokens, and the sets differ: the ch.6
+    matcher gives a velocity only to tokens that moved 0.035-0.15 m since the previous frame
+    (a speed gate of 0.35-1.5 m/s at 10 Hz) and our tracker to every confirmed track, so the
+    two means are over different (and differently hard) tokens."""
+    ea = {(f, j): e for f, j, e in a["vel_tokens"]}
+    eb = {(f, j): e for f, j, e in b["vel_tokens"]}
+    common = sorted(set(ea) & set(eb))
+    if not common:
+        return float("nan"), float("nan"), 0
+    return (float(np.mean([ea[c] for c in common])), float(np.mean([eb[c] for c in common])),
+            len(common))
 
 
 def mean_ci(v, z: float = 1.96):
@@ -341,9 +361,17 @@ def batch(folder, cfg, progress=True):
             for kind in TRACKERS:
                 for comp, ego in EGO.items():
                     res[f"{kind}_{comp}"] = score(_records(seq, kind, ego, cfg), cfg)
+            for comp in EGO:
+                ka, kb = res[f"kalman_{comp}"], res[f"syntax_{comp}"]
+                ea, eb, nc = common_velocity_error(ka, kb)
+                ka["vel_err_common"], kb["vel_err_common"] = ea, eb
+                ka["n_vel_common"] = kb["n_vel_common"] = nc
+            for r in res.values():
+                r.pop("vel_tokens", None)
             return res
         t0 = time.perf_counter()
-        out.append(_cached(folder, f"scene_{i:04d}", {"cfg": cfg, "i": i}, compute))
+        # "v": 2 = with the common-token velocity errors (older caches are recomputed)
+        out.append(_cached(folder, f"scene_{i:04d}", {"cfg": cfg, "i": i, "v": 2}, compute))
         if progress:
             print(f"[spatial] scene {i + 1}/{cfg['n_scenes']} {time.perf_counter() - t0:.1f}s",
                   flush=True)
@@ -512,13 +540,16 @@ def summarise(scenes) -> dict:
     out = {}
     for key in scenes[0]:
         runs = [s[key] for s in scenes]
-        out[key] = {q: mean_ci([r[q] for r in runs]) for q in
-                    ("mota", "idf1", "vel_err", "no_velocity_pct", "tokens_per_s")}
+        out[key] = {q: mean_ci([r.get(q, float("nan")) for r in runs]) for q in
+                    ("mota", "idf1", "vel_err", "vel_err_common", "no_velocity_pct",
+                     "tokens_per_s")}
         out[key]["anticipation"] = [a for r in runs for a in r["anticipation"]]
     # paired differences ours - thesis
     for comp in EGO:
-        for q in ("mota", "idf1", "vel_err"):
-            d = [s[f"kalman_{comp}"][q] - s[f"syntax_{comp}"][q] for s in scenes]
+        for q in ("mota", "idf1", "vel_err", "vel_err_common"):
+            d = [s[f"kalman_{comp}"].get(q, float("nan"))
+                 - s[f"syntax_{comp}"].get(q, float("nan")) for s in scenes]
+            d = [x for x in d if math.isfinite(x)]
             out[f"diff_{comp}_{q}"] = mean_ci(d)
     return out
 
@@ -557,19 +588,26 @@ def spatial_study(outdir, quick: bool = False, progress: bool = True):
           f"{cfg['detector']['fp_rate']} false positives/frame, box noise "
           f"{cfg['detector']['box_noise_px']} px; depth noise {cfg['depth_rel_std']:.0%}. "
           f"Means with 95 % intervals over scenes; MOTA/IDF1 on boxes at IoU ≥ {cfg['iou']}."),
-          "", ("| tracker | egomotion | MOTA | IDF1 | velocity error [m/s] | tokens w/o velocity "
-          "[%] | tokens/s |"), "|---|---|---|---|---|---|---|"]
+          "", ("| tracker | egomotion | MOTA | IDF1 | velocity error [m/s] | velocity error, "
+          "tokens both give a velocity [m/s] | tokens w/o velocity [%] | tokens/s |"),
+          "|---|---|---|---|---|---|---|---|"]
     for kind in TRACKERS:
         for comp in EGO:
             s = summ[f"{kind}_{comp}"]
             md.append(f"| {LABEL[kind]} | {comp} | {_fmt(s['mota'])} | {_fmt(s['idf1'])} | "
-                      f"{_fmt(s['vel_err'])} | {_fmt(s['no_velocity_pct'], 2)} | "
-                      f"{_fmt(s['tokens_per_s'], 2)} |")
+                      f"{_fmt(s['vel_err'])} | {_fmt(s['vel_err_common'])} | "
+                      f"{_fmt(s['no_velocity_pct'], 2)} | {_fmt(s['tokens_per_s'], 2)} |")
+    md += ["", ("Each tracker's own velocity error averages over the tokens it gives a "
+                "velocity; the thesis matcher gives one only to tokens that moved 0.035-0.15 m "
+                "since the previous frame (an implicit speed gate), so the fair comparison is "
+                "the column over the tokens both give a velocity (same detections, same "
+                "frames).")]
     md += ["", "Paired differences ours − thesis matcher (95 % intervals):", ""]
     for comp in EGO:
         md.append(f"* egomotion {comp}: ΔMOTA {_fmt(summ[f'diff_{comp}_mota'])}, "
                   f"ΔIDF1 {_fmt(summ[f'diff_{comp}_idf1'])}, Δvelocity error "
-                  f"{_fmt(summ[f'diff_{comp}_vel_err'])} m/s")
+                  f"{_fmt(summ[f'diff_{comp}_vel_err'])} m/s (own tokens), "
+                  f"{_fmt(summ[f'diff_{comp}_vel_err_common'])} m/s (common tokens)")
     md += ["", "![MOT bars](spatial/mot_bars.png)", "",
            (f"Office circuit (ch.6 §IV): {off['duration_s']:.0f} s, {off['n_frames']} frames, "
            f"{off['n_record']} frames recorded (rule 1), {off['n_stop']} stops (rule 2 "
@@ -611,7 +649,12 @@ def spatial_study(outdir, quick: bool = False, progress: bool = True):
         ("velocity error ours vs thesis (ego on/off)", "–",
          (f"{ours['vel_err'][0]:.3f} vs {th['vel_err'][0]:.3f} / "
          f"{summ['kalman_off']['vel_err'][0]:.3f} vs {summ['syntax_off']['vel_err'][0]:.3f}"
-         " m/s"), "compensation on / off"),
+         " m/s"), "compensation on / off; each over its own tokens"),
+        ("velocity error ours vs thesis, common tokens (ego on/off)", "–",
+         (f"{ours['vel_err_common'][0]:.3f} vs {th['vel_err_common'][0]:.3f} / "
+          f"{summ['kalman_off']['vel_err_common'][0]:.3f} vs "
+          f"{summ['syntax_off']['vel_err_common'][0]:.3f} m/s"),
+         "tokens both trackers give a velocity"),
         ("egomotion linear error (ch.6 §III)", "0.04 m/s", f"{lin[0]:.3f} m/s",
          "cv2 RGB-D odometry, synthetic"),
         ("egomotion angular error (ch.6 §III)", "0.06 rad/s", f"{ang[0]:.3f} rad/s",

@@ -528,3 +528,33 @@ def test_detector_module_has_no_jax():
     src = pathlib.Path(__import__("ds_jax.spatial._detector", fromlist=["x"]).__file__)
     text = src.read_text() + (src.parent / "_darknet.py").read_text()
     assert "import jax" not in text and "from jax" not in text
+
+
+def test_fast_preprocess_matches_numpy_resize(tiny):
+    m = _model_dir()
+    ref = YoloDetector(m / "yolov3-tiny.onnx", resize="numpy")
+    img = _people_rgb()
+    a, b = tiny.preprocess(img), ref.preprocess(img)
+    assert a.shape == b.shape == (1, 3, 416, 416) and a.dtype == np.float32
+    assert a.flags["C_CONTIGUOUS"]
+    np.testing.assert_allclose(a, b, atol=1e-5)
+    # a small odd-sized image too (maps cached per input size)
+    rng = np.random.default_rng(3)
+    small = rng.integers(0, 256, (13, 21, 3)).astype(np.uint8)
+    np.testing.assert_allclose(tiny.preprocess(small), ref.preprocess(small), atol=1e-5)
+
+
+def test_session_options(tmp_path):
+    p = _const_model(tmp_path / "v5.onnx", {"out": np.zeros((1, 3, 7))})
+    det = YoloDetector(p, layout="yolov5", threads=1, spinning=True, optimization="basic")
+    assert det.session_options == {"threads": 1, "inter_op_threads": 1, "spinning": True,
+                                   "optimization": "basic"}
+    assert YoloDetector(p, layout="yolov5").session_options["spinning"] is False
+    with pytest.raises(ValueError, match="threads"):
+        YoloDetector(p, layout="yolov5", threads=0)
+    with pytest.raises(ValueError, match="optimization"):
+        YoloDetector(p, layout="yolov5", optimization="max")
+    with pytest.raises(ValueError, match="resize"):
+        YoloDetector(p, layout="yolov5", resize="pil")
+    with pytest.raises(TypeError, match="spinning"):
+        YoloDetector(p, layout="yolov5", spinning="0")

@@ -170,6 +170,104 @@ def test_float32_depth():
     _check(tok, ref, mask, rtol=2e-5, atol=1e-5)
 
 
+# ------------------------------------------------------------------- fast (sampled) modes
+
+
+def _grid_oracle(a, b, s):
+    """Sample pixels of the inclusive range a..b: the pixel holding the centre of each of
+    m = min(n, s) equal parts (module docstring), with exact rational arithmetic."""
+    from fractions import Fraction
+
+    n = b - a + 1
+    m = min(n, s)
+    return [a + math.floor(Fraction(2 * t + 1, 2 * m) * n) for t in range(m)]
+
+
+def _sampled_oracle(depth, grey, boxes, mask, kin, window, s, sh):
+    fx, fy, cx, cy = kin
+    h, w = depth.shape
+    out = []
+    for b, m in zip(np.asarray(boxes, float), mask):
+        r = {"pos": np.zeros(3), "n": 0, "peak": 0, "total": 0, "valid": False}
+        x0, x1 = min(max(b[0], 0), w), min(max(b[2], 0), w)
+        y0, y1 = min(max(b[1], 0), h), min(max(b[3], 0), h)
+        bw, bh = x1 - x0, y1 - y0
+        if m and bw > 0 and bh > 0:
+            u, v = x0 + bw / 2, y0 + bh / 2
+            i0, i1 = _span(v - window / 2 * bh, v + window / 2 * bh, h)
+            j0, j1 = _span(u - window / 2 * bw, u + window / 2 * bw, w)
+            acc, n = np.zeros(3), 0
+            for i in _grid_oracle(i0, i1, s):
+                for j in _grid_oracle(j0, j1, s):
+                    z = depth[i, j]
+                    if np.isfinite(z) and z > 0:
+                        acc += [(j - cx) * z / fx, (i - cy) * z / fy, z]
+                        n += 1
+            if n:
+                r["pos"], r["n"], r["valid"] = acc / n, n, True
+            bi0, bi1 = _span(y0, y1, h)
+            bj0, bj1 = _span(x0, x1, w)
+            if bi0 <= bi1 and bj0 <= bj1:
+                vals = [grey[i, j] for i in _grid_oracle(bi0, bi1, sh)
+                        for j in _grid_oracle(bj0, bj1, sh)]
+                r["peak"] = int(np.argmax(np.bincount(vals, minlength=256)))
+                r["total"] = (bi1 - bi0 + 1) * (bj1 - bj0 + 1)
+        out.append(r)
+    for r, base in zip(out, _oracle(depth, grey, boxes, mask, kin, window)):
+        r["c"], r["wh"] = base["c"], base["wh"]  # box geometry: the same in every mode
+    return out
+
+
+def test_grid_oracle_covers_small_ranges_and_spreads_large_ones():
+    assert _grid_oracle(5, 9, 8) == [5, 6, 7, 8, 9]  # n <= S: every pixel
+    assert _grid_oracle(0, 9, 2) == [2, 7]  # centres of [0, 5) and [5, 10)
+    assert _grid_oracle(3, 3, 4) == [3]
+
+
+@pytest.mark.parametrize("s, sh", [(4, 5), (3, 16)])
+def test_sampled_modes_match_oracle(s, sh):
+    depth, grey, boxes, scores, classes, mask = _frame(10)
+    for window in (0.2, 1.0):
+        tok = lexical_analysis(depth, grey, boxes, scores, classes, KIN, box_mask=mask,
+                               window=window, samples=s, hist_samples=sh)
+        _check(tok, _sampled_oracle(depth, grey, boxes, mask, KIN, window, s, sh), mask)
+
+
+def test_sampled_modes_with_large_grid_are_exact():
+    depth, grey, boxes, scores, classes, mask = _frame(11)
+    for window in (0.2, 1.0):
+        tok = lexical_analysis(depth, grey, boxes, scores, classes, KIN, box_mask=mask,
+                               window=window, samples=max(H, W), hist_samples=max(H, W))
+        _check(tok, _oracle(depth, grey, boxes, mask, KIN, window), mask)
+
+
+def test_sampled_histogram_of_rgb_equals_of_grey():
+    import cv2
+
+    rng = np.random.default_rng(13)
+    rgb = rng.integers(0, 256, (H, W, 3)).astype(np.uint8)
+    depth, _, boxes, scores, classes, mask = _frame(13)
+    a = lexical_analysis(depth, rgb, boxes, scores, classes, KIN, box_mask=mask,
+                         hist_samples=6)
+    b = lexical_analysis(depth, cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY), boxes, scores,
+                         classes, KIN, box_mask=mask, hist_samples=6)
+    np.testing.assert_array_equal(np.asarray(a.hist_peak), np.asarray(b.hist_peak))
+
+
+def test_no_histograms():
+    depth, grey, boxes, scores, classes, mask = _frame(12)
+    tok = lexical_analysis(depth, grey, boxes, scores, classes, KIN, box_mask=mask,
+                           histograms=False)
+    ref = _oracle(depth, grey, boxes, mask, KIN, 0.2)
+    for k, r in enumerate(ref):
+        r["peak"] = -1
+    _check(tok, ref, mask)
+    with pytest.raises(ValueError, match="samples"):
+        lexical_analysis(depth, grey, boxes, scores, classes, KIN, samples=0)
+    with pytest.raises(ValueError, match="hist_samples"):
+        lexical_analysis(depth, grey, boxes, scores, classes, KIN, hist_samples=2.5)
+
+
 # ---------------------------------------------------------------- jit / vmap / retrace
 
 

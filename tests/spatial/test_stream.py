@@ -138,6 +138,36 @@ def test_run_cli_on_the_redwood_folder(tmp_path, model):
     assert odo[0]["stop"] is None
 
 
+def test_run_cli_writes_a_video_of_three_frames(tmp_path, model):
+    folder = data_path("rgbd", "open3d_testdata", "RGBD")
+    vid = tmp_path / "run.mp4"
+    rc = _run_cli("run", str(folder), "--model", model, "--out", str(tmp_path / "r.jsonl"),
+                  "--no-progress", "--max-frames", "3", "--video", str(vid))
+    assert rc == 0
+    recs = [json.loads(ln) for ln in (tmp_path / "r.jsonl").read_text().splitlines()]
+    seq = open_redwood(folder)
+    h, w = seq[0].rgb.shape[:2]
+    if vid.is_file():  # mp4v available: read it back with OpenCV
+        cap = cv2.VideoCapture(str(vid))
+        n = 0
+        while True:
+            ok, f = cap.read()
+            if not ok:
+                break
+            n += 1
+            assert f.shape[:2] == (h, w + h)
+        cap.release()
+        assert n == 3
+        assert abs(cv2.VideoCapture(str(vid)).get(cv2.CAP_PROP_FPS) - 30.0) < 0.5
+    else:  # no codec: PNG frames, the first equal to the composed image
+        from ds_jax.spatial import compose
+
+        files = sorted((tmp_path / "run_frames").glob("frame_*.png"))
+        assert len(files) == 3
+        back = cv2.cvtColor(cv2.imread(str(files[0])), cv2.COLOR_BGR2RGB)
+        np.testing.assert_array_equal(back, compose(seq[0].rgb, recs[0]))
+
+
 # ----------------------------------------------------------------------- bad input
 
 
@@ -224,6 +254,25 @@ def test_run_cli_bad_input(tmp_path, model):
         run_sequence([Frame(np.zeros((4, 4, 3), np.uint8), np.ones((4, 4), np.float32), 0.0)],
                      intrinsics=(4.0, 4.0, 1.5, 1.5), tracker="magic", progress=False,
                      detections=[(np.zeros((0, 4)), np.zeros(0), np.zeros(0, int))])
+
+
+def test_run_skips_a_corrupt_frame(capsys):
+    rgb = np.zeros((4, 4, 3), np.uint8)
+    good = [Frame(rgb, np.ones((4, 4), np.float32), 0.1 * i) for i in range(4)]
+    frames = list(good)
+    frames[2] = Frame(rgb, np.ones((4, 5), np.float32), 0.2)  # depth/image size mismatch
+    det = [(np.array([[0.5, 0.5, 3.5, 3.5]]), np.array([0.9]), np.array([0]))] * 4
+    s = run_sequence(frames, detections=det, intrinsics=(4.0, 4.0, 1.5, 1.5), progress=False)
+    assert s.n_frames == 3 and s.skipped == (2,)
+    assert "skipping frame 2" in capsys.readouterr().err
+    recs = list(iter_sequence(frames, detections=det, intrinsics=(4.0, 4.0, 1.5, 1.5)))
+    assert [r["frame"] for r in recs] == [0, 1, 3]
+    with pytest.raises(ValueError, match=r"source\[2\]"):
+        run_sequence(frames, detections=det, intrinsics=(4.0, 4.0, 1.5, 1.5),
+                     progress=False, on_error="raise")
+    with pytest.raises(ValueError, match="on_error"):
+        run_sequence(good, detections=det, intrinsics=(4.0, 4.0, 1.5, 1.5), progress=False,
+                     on_error="ignore")
 
 
 # ------------------------------------------------------------- synthetic sequences

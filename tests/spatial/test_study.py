@@ -65,3 +65,15 @@ def test_mean_ci_against_closed_form():
     assert m == pytest.approx(2.0)
     assert hi - m == pytest.approx(1.96 * 1.0 / math.sqrt(3))
     assert THESIS["table2"][3][0] == 26
+
+
+def test_common_velocity_error_uses_only_shared_tokens():
+    from ds_jax.spatial.study import common_velocity_error
+
+    a = {"vel_tokens": [(0, 0, 0.1), (0, 1, 0.5), (1, 0, 0.3), (2, 2, 9.0)]}
+    b = {"vel_tokens": [(0, 1, 0.2), (1, 0, 0.6), (3, 0, 7.0)]}
+    ea, eb, n = common_velocity_error(a, b)
+    assert n == 2  # tokens (0, 1) and (1, 0)
+    assert math.isclose(ea, (0.5 + 0.3) / 2) and math.isclose(eb, (0.2 + 0.6) / 2)
+    ea, eb, n = common_velocity_error(a, {"vel_tokens": []})
+    assert n == 0 and math.isnan(ea) and math.isnan(eb)
