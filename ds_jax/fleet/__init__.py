@@ -139,4 +139,24 @@ from ._self_preservation import (
     self_preservation_core,
 )
 
+from ._sim import (
+    SENSINGS,
+    Flight,
+    FlightConfig,
+    FlightLog,
+    FlightMetrics,
+    FlightSetup,
+    cached_flight,
+    check_flight_config,
+    check_setup,
+    default_flight_config,
+    deviation_trace,
+    distance_deviation,
+    formation_values,
+    make_flight,
+    metrics_dict,
+)
+from ._sweep import AXES, SweepResult, apply_settings, grid_values, plot_heatmaps, sweep
+from ._tune import LossWeights, TuneResult, confirm, flight_loss, tune, tuned_settings
+
 __all__ = sorted(name for name in dir() if not name.startswith("_"))

@@ -210,7 +210,7 @@ def formation_slots_core(params: FleetParams, cfg: FleetConfig, leader: DroneObs
 
 
 def _fleet_commands(params, cfg, fleet, goal, obstacles, mask, inference, switch, order,
-                    n_face):
+                    n_face, formation_obstacle=None, formation_valid=None):
     n = fleet.pos.shape[0]
     leader = jax.tree.map(lambda x: x[0], fleet)
     workers = jax.tree.map(lambda x: x[1:], fleet)
@@ -218,9 +218,12 @@ def _fleet_commands(params, cfg, fleet, goal, obstacles, mask, inference, switch
     obstacle, valid = nearest_obstacle(leader.pos, obstacles, mask)
     lcmd, linfo = _leader_command(params, cfg, leader, goal, obstacle, valid, inference,
                                   switch)
-    # 2. formation (§III-D): slots of the workers
-    slots, finfo = _formation_slots(params, cfg, leader, obstacle, valid, obstacles, mask,
-                                    inference, order)
+    # 2. formation (§III-D): slots of the workers (the deviation FIS sees the leader's
+    # nearest obstacle, or the point the caller passes, e.g. a remembered one)
+    f_obstacle = obstacle if formation_obstacle is None else formation_obstacle
+    f_valid = valid if formation_valid is None else formation_valid
+    slots, finfo = _formation_slots(params, cfg, leader, f_obstacle, f_valid, obstacles,
+                                    mask, inference, order)
     # 3. workers (§III-B): three single-input FIS towards the slots
     wcmd, winfo = jax.vmap(_worker_command, in_axes=(None, None, 0, 0, None, None))(
         params, cfg, workers, slots, leader.rpy[2], inference)
@@ -243,11 +246,16 @@ def _fleet_commands(params, cfg, fleet, goal, obstacles, mask, inference, switch
 
 @functools.partial(jax.jit, static_argnames=("inference", "switch", "order", "n_face"))
 def fleet_commands_core(params: FleetParams, cfg: FleetConfig, fleet: DroneObs, goal,
-                        obstacles, mask, *, inference="product", switch="hard",
-                        order="thesis", n_face=8):
-    """Jitted :func:`fleet_commands` without input checks (vmap it over fleets)."""
+                        obstacles, mask, formation_obstacle=None, formation_valid=None, *,
+                        inference="product", switch="hard", order="thesis", n_face=8):
+    """Jitted :func:`fleet_commands` without input checks (vmap it over fleets).
+
+    ``formation_obstacle (3,)`` world m / ``formation_valid ()`` bool (both or neither):
+    the obstacle point given to the formation's deviation FIS instead of the leader's
+    nearest cloud point (the closed loop passes its obstacle memory,
+    ``ds_jax.fleet._sim``); the leader's own control always uses the nearest point."""
     return _fleet_commands(params, cfg, fleet, goal, obstacles, mask, inference, switch,
-                           order, n_face)
+                           order, n_face, formation_obstacle, formation_valid)
 
 
 # ---------------------------------------------------------------------------- public

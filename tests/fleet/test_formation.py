@@ -212,6 +212,27 @@ def test_fleet_step_self_preservation_between_drones():
                                atol=1e-12)  # no clipping needed here
 
 
+def test_formation_obstacle_override():
+    """The closed loop's obstacle memory enters through ``formation_obstacle``: it moves
+    the slots exactly as that point would as the leader's nearest obstacle, and leaves the
+    leader's own command (position control, nothing in the scan) untouched."""
+    ob, m = obstacles()
+    goal = F([20.0, 0.0, 2.0])
+    point = F([-0.8, -1.2, 2.0])  # behind-right of the leader, 1.44 m away (Close, Right)
+    cmd0, info0 = FLEET(P, C, in_formation(), goal, ob, m)
+    cmd, info = FLEET(P, C, in_formation(), goal, ob, m, point, jnp.asarray(True))
+    want, finfo = slots(obs((0.0, 0.0, 2.0)), np.asarray(point))
+    np.testing.assert_allclose(info.formation.slots, want, atol=1e-12)
+    assert float(finfo.dyaw) < -100.0  # obstacle on the right: the back line swings left
+    np.testing.assert_allclose(cmd[0], cmd0[0], atol=1e-12)  # leader: position control
+    assert not bool(info.leader.switch) and not bool(info.obstacle_valid)
+    d = np.linalg.norm(np.asarray(info.formation.slots) - np.array([0.0, 0.0, 2.0]), axis=1)
+    np.testing.assert_allclose(d, np.linalg.norm(VD, axis=1), atol=1e-12)
+    # formation_valid False: as without the override
+    _, info2 = FLEET(P, C, in_formation(), goal, ob, m, point, jnp.asarray(False))
+    np.testing.assert_allclose(info2.formation.slots, info0.formation.slots, atol=1e-12)
+
+
 def test_fleet_vmap_equals_loop_and_no_retrace():
     rng = np.random.default_rng(7)
     fleets = [in_formation(lp=rng.normal(size=3) * 3, yaw=rng.uniform(-3, 3))

@@ -1,0 +1,616 @@
+"""The ch.4 study for ``ds-jax reproduce``: the thesis's flight on the Fig.14-like course,
+then a batch over random courses and seeds.
+
+Parts (each cached as JSON under ``outdir/fleet/``, written atomically; a rerun with the
+same settings reuses finished parts, so an interrupted study resumes; the batch is cached
+chunk by chunk):
+
+* ``thesis_design``: the fleet as designed (``default_params()``, ``default_config()``) on
+  :func:`~ds_jax.fleet.thesis_course` in **MJX** mode with the SR4000 sensor: paths in the
+  X-Y and X-Z planes (Fig.14), boxplots of the four distance families (Fig.15: distances
+  from the leader, from the middle, the right and the left worker to the others, sampled
+  every 0.2 s), the distance deviation over time, and the metrics.
+* ``thesis_tuned``: the same flight with the settings of :data:`TUNED` (what we changed to
+  bring the fleet closer to the thesis's result; reasons there).
+* ``batch``: B random courses (``random_course``) × seeds, B = 1024 (full) or 16 (quick):
+  success rate, collision rates (drone–drone, drone–obstacle), formation-error
+  percentiles and time to goal with 95 % intervals. MJX on a GPU; on a CPU the kinematic
+  mode with a decimated sensor (the physics and the sensor are stated in the table).
+
+``fleet_study(outdir, quick)`` returns ``(markdown, rows)`` where rows are
+``(quantity, thesis, ds_jax, note)`` for the report's headline table.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import pathlib
+import tempfile
+import time
+
+import numpy as np
+
+#: The thesis's result (ch.4 §IV): no collision; worker–leader distances within 20 cm.
+THESIS = {"max_deviation_m": 0.20, "collisions": 0}
+
+#: Settings of the ``thesis_tuned`` run (everything else as designed). ``mf:`` entries scale
+#: an engine variable's membership functions (every vertex and the range;
+#: ``ds_jax.fleet._sweep``); ``memory_s`` is the obstacle memory of the deviation FIS
+#: (``ds_jax.fleet._sim``). Found by hand from a diagnosis of the design's flight
+#: (kinematic mode, the quick study's 88 × 72 sensor, then confirmed in MJX); why each:
+#:
+#: * ``mf:leader_position.out0`` 0.37 — the leader's vx sets (Table 2), i.e. its cruise
+#:   speed 0.6775 -> 0.25 m/s. As designed the workers' top speed (the same Table 2 sets,
+#:   §III-B) equals the leader's cruise speed: a worker that falls behind never catches up
+#:   (max deviation 1.9 m). A worker must also *turn* to move sideways (it has no vy), so
+#:   the leader must be slow next to the workers' 0.68 m/s and ±2.9 rad/s.
+#: * ``mf:worker_vx.in0`` 0.6 — the worker's δe sets × 1/20 -> × 0.03: at 0.25 m/s a
+#:   worker trails its slot by 0.07 m (0.15 m with the design's sets).
+#: * ``mf:worker_wz.in0`` 0.6 — the worker's δa sets × 0.6: a stiffer heading loop; with
+#:   the faster workers the loops after a disturbance stay small.
+#: * ``mf:deviation.out0``/``out1`` 0.3 — the deviation FIS swings the formation by
+#:   ±45° instead of ±150° (a 150° swing moves a 2.1 m slot by 4 m; the workers cut the
+#:   arc); 45° is what puts the right worker into the leader's track past the column and
+#:   lifts the back line over the wall.
+#: * ``mf:deviation.in0`` 1.5 — its δe sets (Close up to 3.45 m, SoFar from 4.05 m):
+#:   together with ``memory_s`` the rotation lasts until the back line, 1.5 m behind the
+#:   leader, has passed the obstacle.
+#: * ``memory_s`` 30 s — the deviation FIS keeps the last nearest obstacle after it left
+#:   the SR4000's forward view (``ds_jax.fleet._sim`` docstring); without it the
+#:   formation swings back into the column as soon as the leader is abreast of it.
+#: * ``switch_distance`` 1.5 m, ``mf:obstacle_avoidance.out0``/``out1`` 0.5 — the leader
+#:   hands over to the avoider closer to the obstacle and sidesteps/climbs at ≤ 0.47 m/s
+#:   instead of 0.93 m/s (the workers follow lateral moves only by turning).
+#: * ``mf:leader_position.out2`` 0.15 — the leader's position-control vz sets (Table 2)
+#:   × 0.15: after climbing over an obstacle the leader sinks back slowly, so the back line
+#:   1.5 m behind it is not pulled down onto the obstacle it is still passing (MJX: 7
+#:   contact events with × 0.3, 3 with × 0.15).
+#: * ``cube_half`` 0.6 m, ``escape_speed`` 0.5 m/s — a smaller security cube and a gentler
+#:   slide: with the workers close to the leader's track the design's cube (0.75 m) fired
+#:   on the neighbours and the 1 m/s slide itself threw the workers out of formation.
+TUNED = {"mf:leader_position.out0": 0.37, "mf:leader_position.out2": 0.15,
+         "mf:worker_vx.in0": 0.6, "mf:worker_wz.in0": 0.6, "mf:deviation.out0": 0.3,
+         "mf:deviation.out1": 0.3, "mf:deviation.in0": 1.5, "switch_distance": 1.5,
+         "mf:obstacle_avoidance.out0": 0.5, "mf:obstacle_avoidance.out1": 0.5,
+         "cube_half": 0.6, "escape_speed": 0.5, "memory_s": 30.0}
+
+DRONES = ("leader", "middle", "left", "right")  # fleet order: leader, vd_cruiser rows
+
+
+# ----------------------------------------------------------------------------- cache
+
+
+def _atomic_json(path: pathlib.Path, obj) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    with os.fdopen(fd, "w") as fh:
+        json.dump(obj, fh, indent=1, default=_json_default)
+    os.replace(tmp, path)
+
+
+def _json_default(x):
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    if isinstance(x, np.bool_):
+        return bool(x)
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    return str(x)
+
+
+def _cached(folder: pathlib.Path, name: str, settings: dict, compute):
+    """``compute()`` cached in ``folder/name.json`` under a hash of ``settings``."""
+    key = hashlib.sha256(json.dumps(settings, sort_keys=True, default=str).encode()).hexdigest()
+    path = folder / f"{name}.json"
+    if path.exists():
+        try:
+            old = json.loads(path.read_text())
+            if old.get("_key") == key:
+                return old["result"]
+        except (json.JSONDecodeError, KeyError):
+            pass  # truncated or foreign: recompute
+    result = compute()
+    _atomic_json(path, {"_key": key, "settings": settings, "result": result})
+    return result
+
+
+# ----------------------------------------------------------------------------- plots
+
+
+def _obstacle_patches(ax, obstacles, plane: str):
+    """Draws the used obstacle slots projected on ``plane`` ("xy" or "xz")."""
+    import matplotlib.patches as mp
+
+    kind = np.asarray(obstacles.kind)
+    c = np.asarray(obstacles.center, float)
+    h = np.asarray(obstacles.half_size, float)
+    m = np.asarray(obstacles.mask, bool)
+    j = 1 if plane == "xy" else 2
+    for k in np.nonzero(m)[0]:
+        if kind[k] == 1:
+            ax.add_patch(mp.Circle((c[k, 0], c[k, j]), h[k, 0], color="0.55", alpha=0.6))
+        else:
+            ax.add_patch(mp.Rectangle((c[k, 0] - h[k, 0], c[k, j] - h[k, j]), 2 * h[k, 0],
+                                      2 * h[k, j], color="0.55", alpha=0.6))
+
+
+def plot_paths(log: dict, course: dict, path, title: str = ""):
+    """Fig.14-like figure: every drone's path in the X-Y (top view) and X-Z (side view)
+    planes, obstacles in grey, safe-mode samples marked. ``log``: FlightLog fields as numpy;
+    ``course``: ``{"start", "goal", "obstacles"}``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    pos = np.asarray(log["pos"], float)
+    safe = np.asarray(log["safe"], bool)
+    fig, axs = plt.subplots(2, 1, figsize=(12, 7.5), sharex=True)
+    for ax, plane, j, lab in ((axs[0], "xy", 1, "Y [m]"), (axs[1], "xz", 2, "Z [m]")):
+        _obstacle_patches(ax, course["obstacles"], plane)
+        for i, name in enumerate(DRONES[:pos.shape[1]]):
+            ax.plot(pos[:, i, 0], pos[:, i, j], lw=1.4, label=name)
+        if safe.any():
+            ax.plot(pos[safe, 0, 0], pos[safe, 0, j], ".", ms=3, color="k",
+                    label="leader, safe (line) mode")
+        g, s = np.asarray(course["goal"]), np.asarray(course["start"])
+        ax.plot([s[0]], [s[j]], "g^", ms=8)
+        ax.plot([g[0]], [g[j]], "r*", ms=12)
+        ax.set_ylabel(lab)
+        ax.grid(True, alpha=0.3)
+        ax.set_aspect("equal", adjustable="datalim")
+    axs[0].set_title("(A) X-Y plane (top view)" + (f" — {title}" if title else ""))
+    axs[1].set_title("(C) X-Z plane (side view)")
+    axs[1].set_xlabel("X [m]")
+    axs[0].legend(fontsize=8, loc="upper right", ncol=5)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def distance_families(distances) -> dict:
+    """Fig.15's four families from ``distances (S, N, N)``: for each reference drone the
+    distances to the three others, ``{reference: {other: (S,)}}``."""
+    d = np.asarray(distances, float)
+    n = d.shape[1]
+    return {DRONES[r]: {DRONES[o]: d[:, r, o] for o in range(n) if o != r} for r in range(n)}
+
+
+def plot_distances(log: dict, path, formation: dict | None = None, title: str = ""):
+    """Fig.15-like boxplots: (A) from the leader to the workers, (B) from the middle,
+    (C) the right and (D) the left worker to the others (0.2 s samples). ``formation``:
+    ``{(ref, other): value}`` cruiser distances drawn as ticks."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fam = distance_families(log["distances"])
+    order = [("leader", "A"), ("middle", "B"), ("right", "C"), ("left", "D")]
+    fig, axs = plt.subplots(1, 4, figsize=(15, 4.2), sharey=True)
+    for ax, (ref, letter) in zip(axs, order):
+        if ref not in fam:
+            continue
+        others = list(fam[ref])
+        ax.boxplot([fam[ref][o] for o in others], tick_labels=others, whis=1.5)
+        if formation:
+            for k, o in enumerate(others):
+                v = formation.get((ref, o))
+                if v is not None:
+                    ax.plot([k + 0.6, k + 1.4], [v, v], "r--", lw=1)
+        ax.set_title(f"({letter}) distances from the {ref}", fontsize=10)
+        ax.grid(True, axis="y", alpha=0.3)
+    axs[0].set_ylabel("distance [m]")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_deviation(log: dict, path, limit: float = THESIS["max_deviation_m"], title=""):
+    """Distance deviation of each worker over time, the 0.2 m line, transitions shaded."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = np.asarray(log["time"], float)
+    dev = np.asarray(log["deviation"], float)
+    tr = np.asarray(log["transition"], bool)
+    safe = np.asarray(log["safe"], bool)
+    av = np.asarray(log["avoid"], float) > 0.5
+    fig, ax = plt.subplots(figsize=(12, 3.8))
+    for w in range(dev.shape[1]):
+        ax.plot(t, dev[:, w], lw=1.2, label=DRONES[w + 1])
+    ax.axhline(limit, color="r", ls="--", lw=1, label=f"thesis {limit:.2f} m")
+    y = max(float(np.nanmax(dev)) if dev.size else 1.0, limit) * 1.05
+    ax.fill_between(t, 0, y, where=tr, color="0.8", alpha=0.6, step="mid",
+                    label="transition (excluded)")
+    ax.fill_between(t, 0, y, where=safe & ~tr, color="C4", alpha=0.15, step="mid",
+                    label="safe mode")
+    ax.fill_between(t, 0, 0.03 * y, where=av, color="k", alpha=0.5, step="mid",
+                    label="leader avoiding")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("| |w - L| - formation | [m]")
+    ax.set_ylim(0, y)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8, ncol=4)
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def formation_distances(cfg) -> dict:
+    """Cruiser-formation distances ``{(ref, other): m}`` between all drones."""
+    vd = np.concatenate([np.zeros((1, 3)), np.asarray(cfg.vd_cruiser, float)])
+    n = vd.shape[0]
+    return {(DRONES[a], DRONES[b]): float(np.linalg.norm(vd[a] - vd[b]))
+            for a in range(n) for b in range(n) if a != b}
+
+
+# ----------------------------------------------------------------------------- runs
+
+
+def flight_settings(name: str, overrides: dict | None = None):
+    """``(params, cfg, fcfg)`` of a named variant: ``"design"`` (defaults) or ``"tuned"``
+    (:data:`TUNED`), with optional extra ``overrides``."""
+    from ._config import default_config, default_params
+    from ._sim import default_flight_config
+    from ._sweep import apply_settings
+
+    p, c, f = default_params(), default_config(), default_flight_config()
+    settings = dict(TUNED) if name == "tuned" else {}
+    settings.update(overrides or {})
+    if settings:
+        p, c, f = apply_settings(p, c, f, list(settings), list(settings.values()))
+    return p, c, f
+
+
+def _course_dict(course):
+    return {"start": np.asarray(course.start), "goal": np.asarray(course.goal),
+            "obstacles": course.obstacles}
+
+
+def fly_once(setup, course, variant: str = "design", seed: int = 0, overrides=None):
+    """One flight: ``(metrics dict, log dict of numpy arrays, seconds of the call incl.
+    compilation, the FleetConfig flown)``."""
+    import jax
+
+    from ._sim import cached_flight, metrics_dict
+
+    fly = cached_flight(setup)
+    p, c, f = flight_settings(variant, overrides)
+    t0 = time.perf_counter()
+    flight = fly(jax.random.key(seed), p, c, course, f)
+    jax.block_until_ready(flight)
+    first = time.perf_counter() - t0
+    log = {k: np.asarray(v) for k, v in flight.log._asdict().items()}
+    return metrics_dict(flight.metrics), log, first, c
+
+
+def thesis_setup(quick: bool):
+    from ._sensing import SR4000
+    from ._sim import FlightSetup
+
+    # 260 s: the tuned leader cruises at 0.25 m/s and reaches the goal after ~200 s
+    if quick:  # decimated sensor, coarser Pv field: the same loop, cheaper to compile/run
+        return FlightSetup(mode="mjx", horizon_s=260.0, n_face=4,
+                           sensor=SR4000._replace(n_h=88, n_v=72))
+    return FlightSetup(mode="mjx", horizon_s=260.0)
+
+
+def thesis_flight(folder: pathlib.Path, quick: bool, variant: str) -> dict:
+    """The Fig.14 course in MJX mode; writes the figures and the log (npz)."""
+    from ._scene import thesis_course
+
+    setup = thesis_setup(quick)
+    course = thesis_course(setup.capacity)
+    metrics, log, first, cfg = fly_once(setup, course, variant)
+    np.savez_compressed(folder / f"thesis_{variant}_log.npz", **log)
+    _figures_thesis(folder, variant, log, course, cfg)
+    _, _, fcfg = flight_settings(variant)
+    return {"metrics": metrics, "first_call_s": first, "setup": _setup_dict(setup),
+            "variant": variant, "settings": TUNED if variant == "tuned" else {},
+            "flight_config": {k: float(v) for k, v in fcfg._asdict().items()}}
+
+
+def _figures_thesis(folder, variant, log, course, cfg):
+    label = "as designed" if variant == "design" else "tuned (study.TUNED)"
+    plot_paths(log, _course_dict(course), folder / f"fig14_paths_{variant}.png",
+               f"MJX, {label}")
+    plot_distances(log, folder / f"fig15_distances_{variant}.png", formation_distances(cfg),
+                   f"Fig.15-like distance families (0.2 s samples), {label}; red: cruiser "
+                   "formation")
+    plot_deviation(log, folder / f"deviation_{variant}.png",
+                   title=f"worker–leader distance deviation, {label}")
+
+
+def _setup_dict(setup) -> dict:
+    d = setup._asdict()
+    d["sensor"] = dict(setup.sensor._asdict())
+    return d
+
+
+def batch_setup(quick: bool, gpu: bool):
+    from ._sensing import SR4000
+    from ._sim import FlightSetup
+
+    if gpu:
+        return FlightSetup(mode="mjx", horizon_s=90.0, log_positions=False)
+    if quick:
+        return FlightSetup(mode="kinematic", horizon_s=60.0, n_face=2, sensing="sr4000",
+                           sensor=SR4000._replace(n_h=44, n_v=36), n_points=16,
+                           log_positions=False)
+    return FlightSetup(mode="kinematic", horizon_s=90.0, n_face=4,
+                       sensor=SR4000._replace(n_h=44, n_v=36), log_positions=False)
+
+
+#: Keys of the per-flight batch records.
+BATCH_FIELDS = ("collisions", "collisions_drone", "collisions_obstacle", "floor_contacts",
+                "max_distance_deviation_m", "max_distance_deviation_all_m",
+                "deviation_p50_m", "deviation_p95_m", "deviation_p99_m", "reached_goal",
+                "time_to_goal_s", "diverged", "safe_time_s")
+
+
+def batch(folder: pathlib.Path, quick: bool, variant: str = "design", progress=True,
+          n_courses: int | None = None, chunk: int | None = None, seed: int = 2021) -> dict:
+    """B random courses × seeds (one vmapped program per chunk; chunks cached)."""
+    import jax
+
+    from ._scene import random_course
+    from ._sim import cached_flight
+
+    gpu = jax.default_backend() == "gpu"
+    setup = batch_setup(quick, gpu)
+    b = n_courses or (16 if quick else 1024)
+    chunk = chunk or (b if gpu else min(b, 16 if quick else 64))
+    fly = cached_flight(setup)
+    p, c, f = flight_settings(variant)
+    f = f._replace(start_jitter=f.start_jitter * 0 + 0.1)
+    keys = jax.random.split(jax.random.key(seed), 2 * b)
+    ckeys, fkeys = keys[:b], keys[b:]
+    courses = jax.vmap(lambda k: random_course(k, setup.capacity))(ckeys)
+    records, wall, first = [], 0.0, None
+    settings = {"setup": _setup_dict(setup), "variant": variant, "seed": seed, "b": b,
+                "chunk": chunk, "version": 1}
+    for lo in range(0, b, chunk):
+        hi = min(b, lo + chunk)
+
+        def compute(lo=lo, hi=hi):
+            idx = np.arange(lo, lo + chunk) % b  # pad the last chunk (same shape)
+            sub = jax.tree.map(lambda x: x[idx], courses)
+            t0 = time.perf_counter()
+            fl = fly.batch(fkeys[idx], p, c, sub, f)
+            jax.block_until_ready(fl)
+            dt = time.perf_counter() - t0
+            md = {k: np.asarray(v) for k, v in fl.metrics._asdict().items()}
+            return {"records": [_record(md, i) for i in range(hi - lo)], "wall_s": dt}
+
+        part = _cached(folder, f"batch_{variant}_{lo:05d}", settings, compute)
+        records += part["records"]
+        wall += part["wall_s"]
+        first = part["wall_s"] if first is None else first
+        if progress:
+            print(f"  fleet batch {hi}/{b} ({part['wall_s']:.1f} s)", flush=True)
+    return {"records": records, "setup": _setup_dict(setup), "b": b, "chunk": chunk,
+            "wall_s": wall, "first_chunk_s": first, "device": jax.default_backend(),
+            "physics": setup.mode}
+
+
+def _record(md: dict, i: int) -> dict:
+    out = {}
+    for k in BATCH_FIELDS:
+        v = md[k][i]
+        if v.dtype == bool:
+            out[k] = bool(v)
+        elif np.issubdtype(v.dtype, np.integer):
+            out[k] = int(v)
+        else:
+            out[k] = float(v) if np.isfinite(v) else None
+    return out
+
+
+# ----------------------------------------------------------------------------- stats
+
+
+def wilson(k: int, n: int, z: float = 1.96):
+    """95 % Wilson score interval of a rate k/n: ``(rate, lo, hi)``."""
+    if n == 0:
+        return float("nan"), float("nan"), float("nan")
+    p = k / n
+    den = 1 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return p, max(0.0, mid - half), min(1.0, mid + half)
+
+
+def mean_ci(v, z: float = 1.96):
+    """Mean and normal-approximation 95 % half width of finite values: ``(mean, half, n)``."""
+    v = np.asarray([x for x in v if x is not None and np.isfinite(x)], float)
+    if v.size == 0:
+        return float("nan"), float("nan"), 0
+    h = z * v.std(ddof=1) / math.sqrt(v.size) if v.size > 1 else float("nan")
+    return float(v.mean()), float(h), int(v.size)
+
+
+def batch_summary(records) -> dict:
+    n = len(records)
+
+    def rate(pred):
+        return wilson(sum(1 for r in records if pred(r)), n)
+
+    out = {
+        "n": n,
+        "success": rate(lambda r: r["reached_goal"] and r["collisions"] == 0
+                        and not r["diverged"]),
+        "reached": rate(lambda r: r["reached_goal"]),
+        "any_collision": rate(lambda r: r["collisions"] > 0),
+        "drone_collision": rate(lambda r: r["collisions_drone"] > 0),
+        "obstacle_collision": rate(lambda r: r["collisions_obstacle"] > 0),
+        "diverged": rate(lambda r: r["diverged"]),
+        "within_020": rate(lambda r: r["max_distance_deviation_m"] is not None
+                           and r["max_distance_deviation_m"] <= THESIS["max_deviation_m"]),
+    }
+    for k in ("collisions_drone", "collisions_obstacle", "max_distance_deviation_m",
+              "deviation_p50_m", "deviation_p95_m", "deviation_p99_m", "time_to_goal_s"):
+        out[k] = mean_ci([r[k] for r in records])
+    return out
+
+
+def _rate(t):
+    p, lo, hi = t
+    return f"{100 * p:.1f} % [{100 * lo:.1f}, {100 * hi:.1f}]"
+
+
+def _mci(t, unit="", digits=3):
+    m, h, n = t
+    if n == 0:
+        return "—"
+    return f"{m:.{digits}f} ± {h:.{digits}f}{unit} (n = {n})"
+
+
+# ----------------------------------------------------------------------------- study
+
+
+def fleet_study(outdir, quick: bool = False, progress: bool = True):
+    """Run every part (cached) and return ``(markdown, rows)``."""
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    folder = pathlib.Path(outdir) / "fleet"
+    folder.mkdir(parents=True, exist_ok=True)
+    s = {"quick": quick, "version": 3, "tuned": TUNED}
+    runs = {}
+    for variant in ("design", "tuned"):
+        if progress:
+            print(f"  fleet: thesis course, MJX, {variant}", flush=True)
+        runs[variant] = _cached(folder, f"thesis_{variant}", s,
+                                lambda v=variant: thesis_flight(folder, quick, v))
+        if not (folder / f"fig14_paths_{variant}.png").exists():
+            runs[variant] = thesis_flight(folder, quick, variant)
+    bt = batch(folder, quick, "design", progress)
+    summ = batch_summary(bt["records"])
+
+    rows = []
+    for variant, r in runs.items():
+        m = r["metrics"]
+        label = "as designed" if variant == "design" else "tuned"
+        rows += [
+            (f"ch.4 §IV Fig.14 course ({label}, MJX): collisions", "0 (V-REP)",
+             f"{m['collisions']}", f"drone–drone {m['collisions_drone']}, drone–obstacle "
+             f"{m['collisions_obstacle']} contact events; reached goal: "
+             f"{'yes' if m['reached_goal'] else 'no'}"
+             + (f" in {m['time_to_goal_s']:.1f} s" if m['reached_goal'] else "")),
+            (f"ch.4 §IV Fig.15 max worker–leader distance deviation ({label}) [m]", "≤ 0.20",
+             f"{m['max_distance_deviation_m']:.3f}",
+             (f"outside {m['excluded_time_s']:.1f} s of cruiser↔line transitions; p50/p95 "
+              f"{m['deviation_p50_m']:.3f}/{m['deviation_p95_m']:.3f} m")),
+            (f"ch.4 §IV Fig.15 max deviation, whole flight, no exclusion ({label}) [m]",
+             "≤ 0.20", f"{m['max_distance_deviation_all_m']:.3f}",
+             "every control period, transitions included"),
+        ]
+    rows += [
+        (f"ch.4 batch: success rate, {summ['n']} random courses", "— (one course)",
+         _rate(summ["success"]), (f"reached goal, no collision, no divergence; "
+                                  f"{bt['physics']} physics on {bt['device']}")),
+        (f"ch.4 batch: flights with a collision, {summ['n']} random courses", "—",
+         _rate(summ["any_collision"]), (f"drone–drone {_rate(summ['drone_collision'])}, "
+                                        f"drone–obstacle "
+                                        f"{_rate(summ['obstacle_collision'])}")),
+    ]
+
+    lines = ["| quantity | value | 95 % interval |", "|---|---|---|"]
+    for lab, key in (("success (goal, no collision, no divergence)", "success"),
+                     ("reached the goal", "reached"),
+                     ("≥ 1 collision", "any_collision"),
+                     ("≥ 1 drone–drone collision", "drone_collision"),
+                     ("≥ 1 drone–obstacle collision", "obstacle_collision"),
+                     ("max deviation ≤ 0.20 m", "within_020"),
+                     ("diverged", "diverged")):
+        p, lo, hi = summ[key]
+        lines.append(f"| {lab} | {100 * p:.1f} % | [{100 * lo:.1f}, {100 * hi:.1f}] % |")
+    for lab, key, unit in (("drone–drone events per flight", "collisions_drone", ""),
+                           ("drone–obstacle events per flight", "collisions_obstacle", ""),
+                           ("max distance deviation [m]", "max_distance_deviation_m", ""),
+                           ("deviation p50 [m]", "deviation_p50_m", ""),
+                           ("deviation p95 [m]", "deviation_p95_m", ""),
+                           ("deviation p99 [m]", "deviation_p99_m", ""),
+                           ("time to goal [s]", "time_to_goal_s", "")):
+        m, h, n = summ[key]
+        lines.append(f"| {lab} (mean over flights) | {m:.3f} | ± {h:.3f} (n = {n}) |")
+
+    md = ["## Quadral-fuzzy fleet (ch.4)", "",
+          ("The Fig.14-like course (`thesis_course`), MJX physics, the thesis's result "
+           "against ours:"), "",
+          "| quantity | thesis (V-REP, §IV) | as designed | tuned (`study.TUNED`) |",
+          "|---|---|---|---|"]
+    d, t = runs["design"]["metrics"], runs["tuned"]["metrics"]
+
+    def both(fmt):
+        return f"{fmt(d)} | {fmt(t)}"
+
+    md += [
+        "| collisions (drone–drone + drone–obstacle events) | 0 | "
+        + both(lambda m: f"{m['collisions']} ({m['collisions_drone']} + "
+               f"{m['collisions_obstacle']})") + " |",
+        "| max worker–leader distance deviation, outside cruiser↔line transitions [m] | "
+        "≤ 0.20 | " + both(lambda m: f"{m['max_distance_deviation_m']:.3f} (excl. "
+                           f"{m['excluded_time_s']:.0f} s)") + " |",
+        "| the same over the whole flight, no exclusion [m] | ≤ 0.20 (\"a maximum of 20 "
+        "centimeters\") | " + both(lambda m: f"{m['max_distance_deviation_all_m']:.3f}")
+        + " |",
+        "| deviation p50 / p95 [m] | — (Fig.15 boxplots) | "
+        + both(lambda m: f"{m['deviation_p50_m']:.3f} / {m['deviation_p95_m']:.3f}") + " |",
+        "| reached the goal | yes | " + both(
+            lambda m: (f"yes, {m['time_to_goal_s']:.0f} s" if m["reached_goal"] else "no"))
+        + " |", ""]
+    for variant, r in runs.items():
+        m = r["metrics"]
+        st = r["setup"]
+        label = "as designed" if variant == "design" else \
+            "tuned (`ds_jax.fleet.study.TUNED`: " + ", ".join(
+                f"`{k}` = {v:g}" for k, v in TUNED.items()) + ")"
+        md += [
+            f"### The Fig.14-like course, {label}", "",
+            (f"MJX physics ({st['substeps']} × {1e3 * st['dt']:.0f} ms per control period), "
+             f"SR4000-like sensor {st['sensor']['n_h']} × {st['sensor']['n_v']} rays, "
+             f"{st['n_points']} nearest cloud points, self-preservation field "
+             f"{6 * st['n_face'] ** 2} vectors, safe-mode hold "
+             f"{r['flight_config']['hold_s']:g} s, transitions "
+             f"{r['flight_config']['transition_s']:g} s (first call "
+             f"{r['first_call_s']:.0f} s incl. compilation)."), "",
+            f"![paths](fleet/fig14_paths_{variant}.png)", "",
+            f"![distances](fleet/fig15_distances_{variant}.png)", "",
+            f"![deviation](fleet/deviation_{variant}.png)", "",
+            f"Collisions {m['collisions']} (drone–drone {m['collisions_drone']}, "
+            f"drone–obstacle {m['collisions_obstacle']}, floor {m['floor_contacts']}); "
+            f"max distance deviation {m['max_distance_deviation_m']:.3f} m outside "
+            f"transitions ({m['max_distance_deviation_all_m']:.3f} m including them; per "
+            f"worker " + ", ".join(f"{x:.2f}" for x in m['max_deviation_per_worker_m'])
+            + f" m); reached goal: {m['reached_goal']}"
+            + (f" after {m['time_to_goal_s']:.1f} s" if m['reached_goal'] else "")
+            + f"; safe mode {m['safe_time_s']:.1f} s, leader avoiding "
+            f"{m['avoid_time_s']:.1f} s.", "",
+        ]
+    md += [
+        f"### Batch: {summ['n']} random courses × seeds", "",
+        (f"{bt['physics']} physics on {bt['device']}, sensor "
+         f"{bt['setup']['sensor']['n_h']} × {bt['setup']['sensor']['n_v']} rays, horizon "
+         f"{bt['setup']['horizon_s']:.0f} s, start jitter 0.1 m; {bt['wall_s']:.0f} s of "
+         f"flying in chunks of {bt['chunk']} (first chunk {bt['first_chunk_s']:.0f} s incl. "
+         "compilation). Rates with Wilson intervals, means with normal-approximation "
+         "intervals."), "",
+        *lines, "",
+        ("Definitions (contact events, deviation, transitions, the safe-mode hold): "
+         "`ds_jax/fleet/_sim.py`. Cached parts: `fleet/*.json`."),
+    ]
+    return "\n".join(md) + "\n", rows
