@@ -5,7 +5,9 @@
     ds-jax fuzzy eval ENGINE.fll --inputs 0.3,0.5 [--inputs ...] [--out FILE.fld]
     ds-jax fuzzy eval ENGINE.fll --inputs-file DATA.fld
     ds-jax fuzzy plot ENGINE.fll --out DIR
-    ds-jax reproduce [--out DIR] [--full] [--only fuzzy_controllers,tank]
+    ds-jax reproduce [--out DIR] [--full] [--only fuzzy_controllers,tank,fleet,spatial]
+    ds-jax fleet fly --course thesis|random --mode mjx|kinematic --out DIR [...]
+    ds-jax fleet sweep --out DIR --axis NAME=V1,V2,... [--courses B] [...]
     ds-jax distil --out DIR [--seed S] [--quick] [--seeds K] [--hidden 6|16,16] [--resume]
     ds-jax export --out DIR [--params FILE] [--inference product|mamdani] [--only NAMES]
     ds-jax spatial frame --rgb RGB.png --depth D.png --depth-scale S --intrinsics FX FY CX CY
@@ -107,9 +109,20 @@ def _parser() -> argparse.ArgumentParser:
                     help="the thesis's sizes (default: small sizes, minutes on a laptop)")
     rp.add_argument("--quick", action="store_true",
                     help="the default small sizes (kept for compatibility)")
+    from .reproduce import names as _study_names
+
     rp.add_argument("--only", default=None, metavar="NAMES",
                     help="comma-separated studies to run (default: all; names: "
-                         "fuzzy_controllers, tank, spatial)")
+                         f"{', '.join(_study_names())})")
+
+    fl = sub.add_parser("fleet", help="fly the ch.4 fleet, or sweep its settings",
+                        description="The quadral-fuzzy fleet of ch.4 (ds_jax.fleet): fly one "
+                                    "course, or sweep controller settings over random "
+                                    "courses.")
+    flsub = fl.add_subparsers(dest="fleet_command", metavar="ACTION", required=True)
+    from .fleet import _cli as _fleet_cli
+
+    _fleet_cli.add_parsers(flsub)
 
     sp = sub.add_parser("spatial", help="DeepSpatial tools (trajectory metrics, ...)",
                         description="DeepSpatial (thesis ch.5-6) tools.")
@@ -266,8 +279,10 @@ def _cmd_reproduce(args) -> int:
     except ValueError as e:
         raise UsageError(str(e)) from None
     rc = reproduce.run(args.out, quick=not args.full, studies=studies)
-    report = pathlib.Path(args.out) / reproduce.REPORT
-    print(f"{report}" + ("" if rc == 0 else "  (some studies FAILED: see the report)"))
+    out = pathlib.Path(args.out)
+    print(f"{out / reproduce.REPORT}" + ("" if rc == 0 else
+                                         "  (some studies FAILED: see the report)"))
+    print(out / reproduce.HTML_REPORT)
     return rc
 
 
@@ -288,6 +303,10 @@ def main(argv: list[str] | None = None) -> int:
         handler = {"eval": _cmd_eval, "plot": _cmd_plot}[args.fuzzy_command]
     elif args.command in ("distil", "export"):
         handler = args.distil_handler
+    elif args.command == "fleet":
+        from .fleet import _cli as _fleet_cli
+
+        handler = _fleet_cli.handle
     elif args.command == "spatial":
         from .spatial import _cli_frame, _cli_mot, _cli_traj
 

@@ -1,4 +1,5 @@
-"""``ds-jax reproduce``: regenerates the thesis's results into a Markdown report.
+"""``ds-jax reproduce``: regenerates the thesis's results into a Markdown report
+(``report.md``) and its self-contained HTML twin (``report.html``, figures embedded).
 
 The report is a sequence of *studies*. A study is a function ``(outdir, quick) -> str``
 (or ``-> (str, rows)``) that writes its files under ``outdir`` (normally in
@@ -8,6 +9,11 @@ report's first table (``quantity | thesis | ds_jax | note``). Studies run in the
 :data:`STUDIES`; one that raises is reported in the report (with its traceback) and the
 others still run; :func:`run` then returns a non-zero status. A study that produced part
 of its output before failing raises :class:`StudyFailed` carrying that partial section.
+
+Every headline row must carry a value computed by the study (:func:`check_rows`: a row
+with an empty ds_jax cell marks the study FAILED). The studies cache their finished parts
+under ``outdir`` (JSON keyed by their settings), so rerunning ``run`` on the same folder
+resumes an interrupted run and recomputes nothing that finished.
 
 Add a study by writing the function and appending a :class:`Study` to :data:`STUDIES`.
 """
@@ -26,6 +32,9 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 REPORT = "report.md"
+
+#: Whether the running studies show their own progress (set by :func:`run`).
+_PROGRESS = [True]
 
 
 class StudyFailed(Exception):
@@ -282,7 +291,126 @@ def tank(outdir: pathlib.Path, quick: bool):
     """ch.3: the virtual tank, the real room, Table 3, timing and a batch of tanks."""
     from .tank.study import tank_study
 
-    return tank_study(outdir, quick=quick)
+    return tank_study(outdir, quick=quick, progress=_PROGRESS[0])
+
+
+# =========================================================================== distil
+
+#: Version of the distil study's cache (``distil/study.json``); bump when its rows change.
+DISTIL_VERSION = 1
+
+
+def _net_seconds_per_voxel(params, x, repeats: int = 5) -> float:
+    """Best-of-``repeats`` wall time of the jitted net on every row of ``x``, per row."""
+    import jax
+
+    from .nets import mlp_apply
+
+    f = jax.jit(mlp_apply)
+    jax.block_until_ready(f(params, x))  # compile
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(f(params, x))
+        best = min(best, time.perf_counter() - t0)
+    return best / x.shape[0]
+
+
+def distil(outdir: pathlib.Path, quick: bool):
+    """ch.3 §4.6: the confidence FIS distilled into the thesis's 4-6-1 net on the
+    40-experiment data set (quick: 2 tanks at 0.4 m voxels, 8 epochs); MSE per split and
+    the net's time per voxel. Cached in ``distil/study.json`` (a rerun trains nothing)."""
+    import json
+
+    from . import _cli_distil as D
+    from .nets import load_params
+
+    folder = pathlib.Path(outdir) / "distil"
+    folder.mkdir(parents=True, exist_ok=True)
+    seeds = 2 if quick else 4
+    key = {"quick": bool(quick), "seeds": seeds, "version": DISTIL_VERSION,
+           "dataset": dict(D.QUICK_DATASET) if quick else {},
+           "train": dict(D.QUICK_TRAIN) if quick else {}}
+    cache = folder / "study.json"
+    res = None
+    if cache.exists() and (folder / "confidence_mlp.npz").exists():
+        try:
+            old = json.loads(cache.read_text(encoding="utf-8"))
+            if old.get("key") == json.loads(json.dumps(key)):
+                res = old["result"]
+        except (json.JSONDecodeError, KeyError):
+            res = None
+    if res is None:
+        from tqdm.auto import tqdm
+
+        from .nets import TrainConfig
+
+        epochs = (TrainConfig(**D.QUICK_TRAIN) if quick else TrainConfig()).epochs
+        with tqdm(total=epochs, desc="distil", unit="epoch", leave=False,
+                  disable=not _PROGRESS[0]) as bar:
+            m = D.distil(folder, seed=0, quick=quick, seeds=seeds, figures=True, onnx=False,
+                         on_checkpoint=lambda n, _st: bar.update(n - bar.n))
+        params, _ = load_params(folder / "confidence_mlp.npz")
+        ds, _ = D.load_or_build_dataset(folder / "dataset.npz",
+                                        D.DatasetConfig(**(D.QUICK_DATASET if quick else {})))
+        res = {k: m[k] for k in ("train_mse", "val_mse", "test_mse", "architecture",
+                                 "counts", "best_seed", "epochs_trained", "timing")}
+        res["net_s_per_voxel"] = _net_seconds_per_voxel(params, np.asarray(ds.x))
+        res["figures"] = sorted(p.name for p in folder.glob("fig1*.png"))
+        tmp = cache.with_suffix(".tmp")
+        tmp.write_text(json.dumps({"key": key, "result": res}, indent=1, default=float),
+                       encoding="utf-8")
+        tmp.replace(cache)
+    ours = res["counts"]["ours"]
+    arch = res["architecture"]
+    net = "-".join(str(n) for n in arch["sizes"])
+    dcfg = D.DatasetConfig(**key["dataset"])
+    tanks = " and ".join(f"{d:g}" for d in dcfg.diameters)
+    setting = (f"quick: {tanks} m tanks at {dcfg.voxel_size:g} m voxels, "
+               f"{res['epochs_trained']} epochs" if quick else
+               f"the thesis's {len(dcfg.experiments)} experiments at {dcfg.voxel_size:g} m "
+               f"voxels, {res['epochs_trained']} epochs")
+    split_note = (f"{ours['rows']} rows of unobserved voxels ({setting}); 70/15/15 split; "
+                  f"Adam, best of {seeds} vmapped seeds")
+    rows = [(f"ch.3 §4.6 ANN ({net}, {arch['activation']}) MSE, {label}",
+             f"{D.THESIS_MSE[k]:.2e}", f"{res[k]:.2e}", split_note)
+            for k, label in (("train_mse", "train"), ("val_mse", "validation"),
+                             ("test_mse", "test"))]
+    th = D.THESIS_COUNTS
+    count_note = (f"{ours['experiments']} experiments ({setting}); train/val/test "
+                  f"{ours['train']:,}/{ours['val']:,}/{ours['test']:,} (thesis "
+                  f"{th['train']:,}/{th['val']:,}/{th['test']:,}: its counts are "
+                  "inconsistent, see `ds_jax._cli_distil`)")
+    rows.append(("ch.3 §4.6 distillation data set: rows (unobserved voxels)",
+                 f"{th['rows']:,}", f"{ours['rows']:,}", count_note))
+    time_note = (f"jitted net on all {ours['rows']} rows in one call, best of 5, this "
+                 "machine (fuzzy: see the tank rows)")
+    rows.append(("ch.3 §4.6 ANN time per voxel [s]", f"{D.THESIS_SECONDS_PER_VOXEL['net']}",
+                 f"{res['net_s_per_voxel']:.2e}", time_note))
+    md = ["## Distillation of the confidence FIS (ch.3 §4.6)", "",
+          (f"The per-voxel fuzzy confidence (`ds_jax/tank/confidence.fll`) distilled into the "
+           f"thesis's {net} {arch['activation']} net ({arch['n_params']} parameters) with "
+           f"`ds_jax.nets.fit_mlp` ({setting}; training "
+           f"{res['timing']['train_seconds']:.0f} s incl. compilation). Same as `ds-jax "
+           f"distil{' --quick' if quick else ''} --seeds {seeds}`."), "",
+          "| split | thesis MSE | ds_jax MSE |", "|---|---|---|"]
+    for k, label in (("train_mse", "train"), ("val_mse", "validation"), ("test_mse", "test")):
+        md.append(f"| {label} | {D.THESIS_MSE[k]:.2e} | {res[k]:.2e} |")
+    md.append("")
+    for f in res["figures"]:
+        md += [f"![{f}](distil/{f})", ""]
+    return "\n".join(md), rows
+
+
+# =========================================================================== fleet
+
+
+def fleet(outdir: pathlib.Path, quick: bool):
+    """ch.4: the fleet on the Fig.14-like course (as designed and tuned), then a batch of
+    random courses; thesis: no collision, worker-leader distance deviation <= 20 cm."""
+    from .fleet.study import fleet_study
+
+    return fleet_study(outdir, quick=quick, progress=_PROGRESS[0])
 
 
 # =========================================================================== spatial
@@ -292,7 +420,7 @@ def spatial(outdir: pathlib.Path, quick: bool):
     """ch.5-6: synthetic scenes, thesis matcher vs our tracker, Table II, egomotion."""
     from .spatial.study import spatial_study
 
-    return spatial_study(outdir, quick=quick)
+    return spatial_study(outdir, quick=quick, progress=_PROGRESS[0])
 
 
 #: The studies of the report, in order.
@@ -301,19 +429,54 @@ STUDIES: list[Study] = [
           fuzzy_controllers),
     Study("tank", "Tank inspection of ch.3 (sphere fit, layout, grid, confidence, Table 3)",
           tank),
+    Study("distil", "Distillation of the confidence FIS into the 4-6-1 net (ch.3 §4.6)",
+          distil),
+    Study("fleet", "Quadral-fuzzy fleet of ch.4 (Fig. 14-15 course, collisions, distance "
+          "deviation, random-course batch)", fleet),
     Study("spatial", "DeepSpatial of ch.5-6 (tokens, tracking, prediction, Table II)", spatial),
 ]
 
 
 # =========================================================================== runner
 
+#: Cells of the ds_jax column that mean "no value" (a study must never leave one).
+EMPTY_CELLS = ("", "-", "–", "—", "nan", "none", "n/a")
+
+
+def check_rows(name: str, rows) -> list[tuple[str, str, str, str]]:
+    """The headline rows of study ``name`` as 4-tuples of strings.
+
+    Raises:
+        TypeError: ``rows`` is not a sequence of ``(quantity, thesis, ds_jax, note)``.
+        ValueError: a row's quantity or ds_jax cell is empty (``EMPTY_CELLS``), naming it.
+    """
+    if isinstance(rows, (str, bytes)) or not hasattr(rows, "__iter__"):
+        raise TypeError(f"rows of study {name!r}: expected a sequence of (quantity, thesis, "
+                        f"ds_jax, note) tuples, got {type(rows).__name__}")
+    out, empty = [], []
+    for i, r in enumerate(rows):
+        if isinstance(r, (str, bytes)) or not hasattr(r, "__len__") or len(r) != 4:
+            raise TypeError(f"rows of study {name!r}: row {i} is {r!r}; expected a "
+                            "(quantity, thesis, ds_jax, note) tuple")
+        q, th, ours, note = ("" if c is None else str(c) for c in r)
+        if q.strip() == "" or ours.strip().lower() in EMPTY_CELLS:
+            empty.append(q or f"row {i}")
+        out.append((q, th, ours, note))
+    if empty:
+        raise ValueError(f"rows of study {name!r}: empty ds_jax cell in {empty}")
+    return out
+
+
+def _cell(c) -> str:
+    return str(c).replace("|", "\\|").replace("\n", " ")
+
+
 def _headline(rows) -> str:
     """The report's first table: every thesis number beside ds_jax's."""
     lines = ["## Thesis numbers and ds_jax\n", "| quantity | thesis | ds_jax | note |",
              "|---|---|---|---|"]
     for q, th, ours, note in rows:
-        cells = (str(c).replace("|", "\\|").replace("\n", " ") for c in (q, th, ours, note))
-        lines.append("| " + " | ".join(cells) + " |")
+        lines.append("| " + " | ".join(_cell(c) for c in (q, th, ours, note)) + " |")
     if not rows:
         lines.append("| (no study has produced numbers yet) | | | |")
     return "\n".join(lines) + "\n"
@@ -341,23 +504,40 @@ def _header(quick: bool, results) -> str:
     return "\n".join(lines) + "\n"
 
 
+def names() -> list[str]:
+    """The names of :data:`STUDIES`, in report order."""
+    return [st.name for st in STUDIES]
+
+
 def select(only: str | Sequence[str] | None) -> list[Study]:
-    """The studies named in ``only`` (comma-separated or a list; None = all)."""
+    """The studies named in ``only`` (comma-separated or a list; None = all), in report
+    order, each once.
+
+    Raises:
+        ValueError: an unknown or empty name, listing the known ones.
+    """
     if only is None:
         return list(STUDIES)
-    names = [n.strip() for n in (only.split(",") if isinstance(only, str) else only)]
-    known = {st.name: st for st in STUDIES}
-    bad = [n for n in names if n not in known]
-    if bad or not names:
-        raise ValueError(f"only: unknown study {bad or names}; expected names from "
-                         f"{sorted(known)}")
-    return [known[n] for n in names]
+    if not isinstance(only, str) and not (isinstance(only, Sequence)
+                                          and all(isinstance(n, str) for n in only)):
+        raise TypeError(f"only: expected a comma-separated string or a list of study "
+                        f"names, got {type(only).__name__}")
+    parts = only.split(",") if isinstance(only, str) else list(only)
+    wanted = [n.strip() for n in parts]
+    known = names()
+    bad = [n for n in wanted if n not in known]
+    if bad or not wanted:
+        what = ", ".join(repr(n) for n in bad) if bad else "(nothing)"
+        raise ValueError(f"only: unknown study {what}; expected comma-separated names from: "
+                         f"{', '.join(known)}")
+    return [st for st in STUDIES if st.name in wanted]
 
 
 def run(outdir="reproduce-out", quick: bool = False,
         studies: Sequence[Study] | None = None, progress: bool = True) -> int:
-    """Runs the studies and writes ``outdir/report.md`` (rewritten after every study,
-    so a crash keeps what was done).
+    """Runs the studies and writes ``outdir/report.md`` and its self-contained HTML twin
+    ``outdir/report.html`` (both rewritten after every study, so a crash keeps what was
+    done). The studies cache their parts under ``outdir``: a rerun reuses them.
 
     Returns:
         0 when every study succeeded, 1 otherwise.
@@ -375,9 +555,11 @@ def run(outdir="reproduce-out", quick: bool = False,
         text = (_header(quick, results) + "\n" + _headline(headline) + "\n"
                 + "\n".join(sections))
         (outdir / REPORT).write_text(text, encoding="utf-8")
+        (outdir / HTML_REPORT).write_text(markdown_to_html(text, outdir), encoding="utf-8")
 
     write()
     ok = True
+    _PROGRESS[0] = bool(progress)
     bar = tqdm(studies, desc="reproduce", unit="study", disable=not progress)
     for k, st in enumerate(bar):
         bar.set_postfix_str(st.name)
@@ -385,10 +567,15 @@ def run(outdir="reproduce-out", quick: bool = False,
         anchor = f'<a id="{st.name}"></a>\n\n'
         try:
             md = st.func(outdir, quick)
+            status = "ok"
             if isinstance(md, tuple):
                 md, rows = md
-                headline.extend(rows)
-            status = "ok"
+                try:
+                    headline.extend(check_rows(st.name, rows))
+                except (TypeError, ValueError) as e:
+                    headline.extend(tuple(r) for r in rows if len(r) == 4)
+                    md = f"{md}\n\n**Study `{st.name}` FAILED**: {e}\n"
+                    status = "**FAILED**"
         except StudyFailed as e:
             md = (f"{e.section}\n\n**Study `{st.name}` FAILED**: {e}\n")
             status = "**FAILED**"
@@ -402,3 +589,201 @@ def run(outdir="reproduce-out", quick: bool = False,
         write()
     bar.close()
     return 0 if ok else 1
+
+
+# =========================================================================== HTML
+
+HTML_REPORT = "report.html"
+
+_MIME = {".png": "image/png", ".jpg": "image/jpeg", ".jpeg": "image/jpeg",
+         ".gif": "image/gif", ".svg": "image/svg+xml"}
+
+_CSS = """\
+body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;max-width:1200px;
+margin:2em auto;padding:0 1em;line-height:1.45;color:#222}
+table{border-collapse:collapse;margin:1em 0;font-size:.92em}
+th,td{border:1px solid #bbb;padding:.25em .5em;vertical-align:top}
+th{background:#eee}tr:nth-child(even) td{background:#f8f8f8}
+code{background:#f2f2f2;padding:0 .2em;border-radius:3px}
+pre{background:#f2f2f2;padding:.6em;overflow-x:auto}pre code{background:none;padding:0}
+img{max-width:100%;height:auto}"""
+
+#: One inline token: a code span, an image, or a link (in that order of precedence).
+_INLINE = None
+_ANCHOR = None
+
+
+def _inline_re():
+    import re
+
+    global _INLINE, _ANCHOR
+    if _INLINE is None:
+        _INLINE = re.compile(r"(?P<code>`+)(?P<ctext>.+?)(?P=code)"
+                             r"|!\[(?P<alt>[^\]]*)\]\((?P<src>[^)\s]+)\)"
+                             r"|\[(?P<text>[^\]]+)\]\((?P<href>[^)\s]+)\)")
+        _ANCHOR = re.compile(r'^<a id="[A-Za-z0-9_\-]+"></a>$')
+    return _INLINE
+
+
+def _emphasis(escaped: str) -> str:
+    import re
+
+    escaped = re.sub(r"\*\*(?=\S)(.+?)(?<=\S)\*\*", r"<strong>\1</strong>", escaped)
+    escaped = re.sub(r"(?<![\w*])\*(?=[^\s*])(.+?)(?<=[^\s*])\*(?![\w*])", r"<em>\1</em>",
+                     escaped)
+    return re.sub(r"(?<![\w])_(?=\S)([^_]+?)(?<=\S)_(?![\w])", r"<em>\1</em>", escaped)
+
+
+def _data_uri(src: str, base: pathlib.Path | None) -> str:
+    """``src`` as a ``data:`` URI when it names an image file under ``base``, else itself."""
+    import base64
+    import urllib.parse
+
+    if base is None or "://" in src or src.startswith(("data:", "#", "/")):
+        return src
+    path = base / urllib.parse.unquote(src)
+    mime = _MIME.get(path.suffix.lower())
+    if mime is None or not path.is_file():
+        return src
+    return f"data:{mime};base64,{base64.b64encode(path.read_bytes()).decode('ascii')}"
+
+
+def _inline(text: str, base: pathlib.Path | None) -> str:
+    """Markdown inline markup (code spans, images, links, ``**bold**``, ``*em*``/``_em_``,
+    ``\\|``) to HTML, everything else escaped."""
+    import html
+
+    out, pos = [], 0
+    for m in _inline_re().finditer(text):
+        out.append(_emphasis(html.escape(text[pos:m.start()].replace("\\|", "|"),
+                                         quote=False)))
+        if m.group("code"):
+            code = m.group("ctext").strip().replace("\\|", "|")
+            out.append(f"<code>{html.escape(code, quote=False)}</code>")
+        elif m.group("src") is not None:
+            src = _data_uri(m.group("src"), base)
+            out.append(f'<img src="{html.escape(src)}" alt="{html.escape(m.group("alt"))}">')
+        else:
+            out.append(f'<a href="{html.escape(m.group("href"))}">'
+                       f'{_inline(m.group("text"), base)}</a>')
+        pos = m.end()
+    out.append(_emphasis(html.escape(text[pos:].replace("\\|", "|"), quote=False)))
+    return "".join(out)
+
+
+def table_cells(line: str) -> list[str]:
+    """The cells of one Markdown table row (``\\|`` is a literal bar inside a cell)."""
+    import re
+
+    s = line.strip().removeprefix("|")
+    if s.endswith("|") and not s.endswith("\\|"):
+        s = s[:-1]
+    return [c.strip() for c in re.split(r"(?<!\\)\|", s)]
+
+
+def _is_table_rule(line: str) -> bool:
+    import re
+
+    return bool(re.fullmatch(r"\s*\|?\s*:?-{3,}:?\s*(\|\s*:?-{3,}:?\s*)*\|?\s*", line))
+
+
+def markdown_to_html(text: str, base=None, title: str = "ds_jax reproduction report") -> str:
+    """A self-contained HTML page of the Markdown subset the report uses: ATX headings,
+    pipe tables, paragraphs, flat ``*``/``-``/``1.`` lists, fenced code, inline code,
+    images, links, bold/italic and ``<a id="..."></a>`` anchors.
+
+    Images whose path (relative to the folder ``base``) names a PNG/JPEG/GIF/SVG file
+    are embedded as base64 ``data:`` URIs, so the page needs no other file; with
+    ``base=None`` image paths are kept as they are.
+    """
+    import html
+    import re
+
+    if not isinstance(text, str):
+        raise TypeError(f"text: expected the Markdown as str, got {type(text).__name__}")
+    base = None if base is None else pathlib.Path(base)
+    _inline_re()
+    lines = text.splitlines()
+    body: list[str] = []
+    para: list[str] = []
+    used_ids: set[str] = set()
+
+    def flush():
+        if para:
+            body.append(f"<p>{_inline(' '.join(s.strip() for s in para), base)}</p>")
+            para.clear()
+
+    item = re.compile(r"^\s*([*+-]|\d+[.)])\s+(.*)$")
+    i = 0
+    while i < len(lines):
+        line = lines[i]
+        s = line.strip()
+        if s.startswith("```"):
+            flush()
+            j = i + 1
+            while j < len(lines) and not lines[j].strip().startswith("```"):
+                j += 1
+            code = "\n".join(lines[i + 1:j])
+            body.append(f"<pre><code>{html.escape(code, quote=False)}</code></pre>")
+            i = j + 1
+            continue
+        if not s:
+            flush()
+            i += 1
+            continue
+        if _ANCHOR.match(s):
+            flush()
+            body.append(s)
+            i += 1
+            continue
+        h = re.match(r"^(#{1,6})\s+(.*?)\s*#*\s*$", s)
+        if h:
+            flush()
+            n = len(h.group(1))
+            slug = re.sub(r"[^a-z0-9]+", "-", h.group(2).lower()).strip("-") or "section"
+            k, sid = 1, slug
+            while sid in used_ids:
+                k += 1
+                sid = f"{slug}-{k}"
+            used_ids.add(sid)
+            body.append(f'<h{n} id="{sid}">{_inline(h.group(2), base)}</h{n}>')
+            i += 1
+            continue
+        if s.startswith("|") and i + 1 < len(lines) and _is_table_rule(lines[i + 1]):
+            flush()
+            rows = ["<table>", "<thead><tr>" + "".join(
+                f"<th>{_inline(c, base)}</th>" for c in table_cells(s)) + "</tr></thead>",
+                "<tbody>"]
+            j = i + 2
+            while j < len(lines) and lines[j].strip().startswith("|"):
+                rows.append("<tr>" + "".join(f"<td>{_inline(c, base)}</td>"
+                                             for c in table_cells(lines[j])) + "</tr>")
+                j += 1
+            body.append("\n".join(rows + ["</tbody></table>"]))
+            i = j
+            continue
+        m = item.match(line)
+        if m and not para:
+            ordered = m.group(1)[0].isdigit()
+            items: list[list[str]] = []
+            j = i
+            while j < len(lines):
+                mj = item.match(lines[j])
+                if mj and (mj.group(1)[0].isdigit()) == ordered:
+                    items.append([mj.group(2)])
+                elif lines[j].strip() and lines[j][:1].isspace() and items:
+                    items[-1].append(lines[j].strip())  # continuation line
+                else:
+                    break
+                j += 1
+            tag = "ol" if ordered else "ul"
+            body.append(f"<{tag}>" + "".join(f"<li>{_inline(' '.join(it), base)}</li>"
+                                             for it in items) + f"</{tag}>")
+            i = j
+            continue
+        para.append(line)
+        i += 1
+    flush()
+    return ("<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
+            f"<title>{html.escape(title)}</title>\n<style>\n{_CSS}\n</style>\n</head>\n"
+            "<body>\n" + "\n".join(body) + "\n</body>\n</html>\n")

@@ -356,9 +356,8 @@ NB02 = [
     `jax.vmap`. Only public names of `ds_jax.tank` are used (see `docs/tank.md`).
     """),
     md("""
-    > **Distillation (ch.3 §4.6, Fig. 14–16)** — training the 4-6-1 tanh MLP that replaces
-    > the confidence FIS (40 experiments, MSE ≈ 8.2e-4) — will be added to this notebook
-    > as its own section once the `training/` distillation API lands.
+    Section 9 distils the voxel-confidence FIS into the thesis's 4-6-1 net (ch.3 §4.6,
+    Fig. 14) with `ds_jax.nets`.
     """),
     code('''
     import time
@@ -614,6 +613,228 @@ NB02 = [
         ax.legend()
     axes[0].set_title("robust fit, one observation point")
     plt.show()'''),
+    md("""
+    ## 9. Distillation: the confidence FIS as a 4-6-1 net (ch.3 §4.6, Fig. 14, eq.12–13)
+
+    The thesis replaces the per-voxel fuzzy confidence by a multilayer perceptron trained
+    on the FIS's outputs (4 inputs, 6 tansig hidden neurons, 1 linear output; MATLAB, a
+    70/15/15 split, MSE 8.21e-4 / 8.21e-4 / 8.16e-4 on train / validation / test).
+
+    Here the teacher is `tank.confidence_engine()` (inputs `share`, `neighbourhood`,
+    `distance` [m], `radius` [m]; output the confidence in [0, 1]) evaluated by
+    `fuzzy.evaluate` on inputs drawn uniformly in its input ranges; `ds_jax.nets` trains
+    the student: `split_indices` (70/15/15), `TrainConfig` (Adam, cosine decay, early
+    stopping on the validation MSE) and `fit_mlp`, two seeds trained in one vmapped
+    program. A tiny run (2000 rows, ≤ 25 epochs); `ds-jax distil` trains on the thesis's
+    40-experiment data set.
+    """),
+    code('''
+    from ds_jax import fuzzy, nets
+
+    teacher = tank.confidence_engine()
+    lo = np.array([float(v.range[0]) for v in teacher.params.inputs])
+    hi = np.array([float(v.range[1]) for v in teacher.params.inputs])
+    print("teacher inputs [low, high]:", {n: (float(a), float(b))
+                                          for n, a, b in zip(teacher.input_names, lo, hi)})
+
+    rng = np.random.default_rng(0)
+    X = rng.uniform(lo, hi, size=(2000, len(lo)))
+    Y = np.asarray(fuzzy.evaluate(teacher, X))[:, 0]
+    split = nets.split_indices(len(X), seed=0)           # 70 / 15 / 15 % of the rows
+    config = nets.TrainConfig(hidden=(6,), activation="tanh", epochs=25, batch_size=64,
+                              learning_rate=3e-2, final_learning_rate=1e-3, patience=8,
+                              checkpoint_every=25)
+    t0 = time.perf_counter()
+    res = nets.fit_mlp(X, Y, split, config, seeds=(0, 1))
+    print(f"net {res.params.sizes}, {res.epochs_run} epochs, best seed {res.seeds[res.best_seed]}"
+          f" ({time.perf_counter() - t0:.1f} s incl. compilation)")
+    for name, idx, thesis_mse in zip(("train", "validation", "test"), split,
+                                     (8.21e-4, 8.21e-4, 8.16e-4)):
+        print(f"  {name:10s} MSE {nets.mse(res.params, X[idx], Y[idx]):.2e}  (thesis {thesis_mse:.2e})")'''),
+    code('''
+    d = np.linspace(lo[2], hi[2], 200)                   # distance to the nearest observed voxel
+    fig, axes = plt.subplots(1, 2, figsize=(12, 3.8), constrained_layout=True)
+    for share in (0.2, 0.5, 0.8):
+        rows = np.column_stack([np.full_like(d, share), np.full_like(d, 2.5), d,
+                                np.full_like(d, 5.0)])
+        line, = axes[0].plot(d, np.asarray(fuzzy.evaluate(teacher, rows))[:, 0],
+                             label=f"FIS, share {share}")
+        axes[0].plot(d, np.asarray(nets.mlp_apply(res.params, rows))[:, 0], "--",
+                     color=line.get_color(), label=f"net, share {share}")
+    axes[0].set_xlabel("distance to the nearest observed voxel [m]")
+    axes[0].set_ylabel("confidence"); axes[0].legend(fontsize=7, ncol=2)
+    axes[0].set_title("teacher (FIS) vs student (net); neighbourhood 2.5, radius 5 m")
+    best = res.best_seed
+    axes[1].semilogy(np.asarray(res.state.train_loss[best]), label="train (minibatch mean)")
+    axes[1].semilogy(np.asarray(res.state.val_loss[best]), label="validation")
+    axes[1].set_xlabel("epoch"); axes[1].set_ylabel("MSE during training"); axes[1].legend()
+    axes[1].set_title("learning curves of the best seed")
+    plt.show()'''),
+]
+
+
+# ------------------------------------------------------------------------------------ 03
+
+
+NB03 = [
+    md("""
+    # 03 — The quadral-fuzzy fleet: a flight on the thesis course and a small sweep
+
+    Thesis ch.4 (*A quadral-fuzzy control approach to flight formation by a fleet of
+    unmanned aerial vehicles*): a leader and three workers fly in formation; the leader
+    steers to the goal (position control, Tables 1–2) and around obstacles seen by its
+    SR4000 depth camera (obstacle avoidance, Table 3), the workers keep their formation
+    slots (worker controllers, §III-B), a formation-deviation FIS swings the formation
+    (§III-D.3) and a self-preservation layer keeps every drone out of danger (§III-C).
+    The thesis's result (§IV, Figs. 14–15): no collision, worker–leader distances within
+    20 cm of the formation.
+
+    This notebook flies the fleet on the Fig.14-like course with the **kinematic** model
+    (commanded velocities integrated directly; `ds-jax reproduce` flies the MJX
+    quadrotors) and a 4×-decimated SR4000 (44 × 36 rays), for the first 30 s of the
+    course only, so that it runs in CI. Names used: `from ds_jax import fleet` and the
+    study helpers of `ds_jax.fleet.study` (variants, flights, Fig.14/15 figures).
+    """),
+    code('''
+    import time
+
+    import jax
+    import jax.numpy as jnp
+    import matplotlib.patches as mpatches
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    jax.config.update("jax_enable_x64", True)
+
+    from ds_jax import fleet
+    from ds_jax.fleet import study
+
+    params, cfg = fleet.default_params(), fleet.default_config()
+    print("engines:", fleet.ENGINES)
+    print("worker slots (cruiser formation) relative to the leader [m]:")
+    print(np.asarray(cfg.vd_cruiser))'''),
+    md("""
+    ## 1. One control step of the fuzzy layer
+
+    `fleet.fleet_commands(params, cfg, drones, goal, obstacles)` maps the fleet's state to
+    velocity commands `(vx, vy, vz, wz)` in each drone's heading frame (m/s, rad/s): the
+    leader from its goal and the obstacle points it sees, the workers from their slots.
+    The four drones hover in the cruiser formation (the workers in their slots: zero
+    commands) with the goal 20 m ahead, first with nothing in sight, then with one
+    obstacle point 1.2 m ahead of the leader, closer than the `switch_distance` at which
+    the leader hands over from position control to obstacle avoidance (it stops, sidesteps
+    and climbs; the workers' slots move with the formation's new mode).
+    """),
+    code('''
+    drones = fleet.DroneObs(pos=jnp.array([[0., 0, 2], [-1.5, 0, 2], [-1.5, 1.5, 2], [-1.5, -1.5, 2]]),
+                            rpy=jnp.zeros((4, 3)), vel=jnp.zeros((4, 4)))
+    print(f"switch_distance = {float(cfg.switch_distance)} m")
+    for obstacles in (jnp.zeros((0, 3)), jnp.array([[1.2, 0.2, 2.0]])):
+        cmd, info = fleet.fleet_commands(params, cfg, drones, goal=jnp.array([20., 0, 2]),
+                                         obstacles=obstacles)
+        print(f"{len(obstacles)} obstacle point(s): commands (vx, vy, vz, wz) per drone")
+        print(np.round(np.asarray(cmd), 3))'''),
+    md("""
+    ## 2. The Fig.14-like course, flown closed loop
+
+    `fleet.thesis_course(capacity)` is the course of Fig. 14 (start, goal 38 m ahead,
+    obstacles padded to `capacity` slots). `study.fly_once(setup, course, variant)` flies
+    it with the designed controllers (`"design"`) or the tuned ones (`"tuned"`,
+    `study.TUNED`) and returns the flight's metrics, its 0.2 s log (ch.4 §IV: "the
+    position of each drone was taken in a rate of 0.2 seconds") and the first call's
+    time, compilation included. The setup is the study's CPU batch setup with positions
+    logged and a 30 s horizon.
+    """),
+    code('''
+    setup = study.batch_setup(quick=True, gpu=False)._replace(horizon_s=30.0, log_positions=True)
+    course = fleet.thesis_course(setup.capacity)
+    print(f"{setup.mode} model, sensor {setup.sensor.n_h} x {setup.sensor.n_v} rays, "
+          f"{setup.horizon_s:.0f} s; start {np.asarray(course.start)}, goal {np.asarray(course.goal)}, "
+          f"{int(np.asarray(course.obstacles.mask).sum())} obstacles")
+
+    metrics, log, first_s, flown_cfg = study.fly_once(setup, course, "design")
+    print(f"first flight {first_s:.1f} s incl. compilation")
+    for k in ("collisions", "collisions_drone", "collisions_obstacle", "max_distance_deviation_m",
+              "deviation_p95_m", "reached_goal"):
+        print(f"  {k:26s} {metrics[k]}")
+    print(f"  leader at x = {log['pos'][-1, 0, 0]:.1f} m after {log['time'][-1]:.1f} s")'''),
+    md("""
+    ## 3. Paths (Fig. 14) and the distance deviation (Fig. 15)
+
+    The paths of the four drones in the X-Y (top) and X-Z (side) planes with the obstacles
+    in grey, then the deviation `| |w − L| − |slot| |` of each worker from its formation
+    distance to the leader over time, against the thesis's 20 cm (samples within 8 s of a
+    formation change are left out of the metric: shaded).
+    """),
+    code('''
+    def draw_obstacles(ax, obstacles, j):
+        kind, c, h = (np.asarray(a) for a in (obstacles.kind, obstacles.center, obstacles.half_size))
+        for k in np.flatnonzero(np.asarray(obstacles.mask)):
+            if kind[k] == fleet.SPHERE:
+                ax.add_patch(mpatches.Circle((c[k, 0], c[k, j]), h[k, 0], color="0.6"))
+            else:
+                ax.add_patch(mpatches.Rectangle((c[k, 0] - h[k, 0], c[k, j] - h[k, j]),
+                                                2 * h[k, 0], 2 * h[k, j], color="0.6"))
+
+    names = ("leader", "middle", "left", "right")
+    fig, axes = plt.subplots(2, 1, figsize=(12, 6.5), sharex=True, constrained_layout=True)
+    for ax, j, label in ((axes[0], 1, "y [m]"), (axes[1], 2, "z [m]")):
+        draw_obstacles(ax, course.obstacles, j)
+        for i, name in enumerate(names):
+            ax.plot(log["pos"][:, i, 0], log["pos"][:, i, j], label=name)
+        ax.plot(*np.asarray(course.goal)[[0, j]], "r*", ms=12)
+        ax.set_ylabel(label); ax.set_aspect("equal", adjustable="datalim"); ax.grid(alpha=0.3)
+    axes[0].set_title("X-Y plane (top view)"); axes[1].set_title("X-Z plane (side view)")
+    axes[1].set_xlabel("x [m]"); axes[0].legend(ncol=4, fontsize=8)
+    plt.show()
+
+    fig, ax = plt.subplots(figsize=(12, 3.2), constrained_layout=True)
+    for w in range(log["deviation"].shape[1]):
+        ax.plot(log["time"], log["deviation"][:, w], color=f"C{w + 1}", label=names[w + 1])
+    ax.axhline(study.THESIS["max_deviation_m"], color="r", ls="--", label="thesis 0.20 m")
+    ax.fill_between(log["time"], 0, 1, where=log["transition"], color="0.85",
+                    transform=ax.get_xaxis_transform(), label="formation change (excluded)")
+    ax.set_xlabel("time [s]"); ax.set_ylabel("distance deviation [m]"); ax.legend(ncol=5, fontsize=8)
+    plt.show()'''),
+    md("""
+    ## 4. A small sweep: the leader's switch distance
+
+    The leader switches from position control to obstacle avoidance when an obstacle is
+    closer than `switch_distance` (m; `FleetConfig`). The same compiled flight is flown at
+    three values (the settings are arguments of the program: no recompilation), through
+    `study.fly_once(..., overrides={name: value})` (names as in `ds-jax fleet sweep
+    --axis`, e.g. `mf:deviation.out0` scales the deviation FIS's first output sets).
+    `ds-jax fleet sweep` runs such grids over batches of random courses in one vmapped
+    program.
+    """),
+    code('''
+    values = (1.5, 2.0, 2.5)
+    rows = []
+    t0 = time.perf_counter()
+    for v in values:
+        m, lg, _, _ = study.fly_once(setup, course, "design", overrides={"switch_distance": v})
+        rows.append((v, m["collisions"], m["max_distance_deviation_m"], m["deviation_p95_m"],
+                     float(lg["pos"][-1, 0, 0])))
+    print(f"{len(values)} flights in {time.perf_counter() - t0:.1f} s")
+    print("switch [m]  collisions  max deviation [m]  p95 deviation [m]  leader x [m]")
+    for r in rows:
+        print(f"{r[0]:10.1f}  {r[1]:10d}  {r[2]:17.3f}  {r[3]:17.3f}  {r[4]:12.1f}")
+
+    fig, ax = plt.subplots(figsize=(5.5, 3.2), constrained_layout=True)
+    ax.plot(values, [r[2] for r in rows], "o-", label="max")
+    ax.plot(values, [r[3] for r in rows], "s-", label="p95")
+    ax.axhline(0.2, color="r", ls="--", label="thesis 0.20 m")
+    ax.set_xlabel("switch_distance [m]"); ax.set_ylabel("distance deviation [m]"); ax.legend()
+    plt.show()'''),
+    md("""
+    ## Next
+
+    * `ds-jax fleet fly --course thesis --mode mjx --out DIR` — the whole course with the
+      MJX quadrotors and the full SR4000 (`metrics.json`, Fig.14/15-like plots);
+    * `ds-jax fleet sweep --out DIR --axis switch_distance=1.5,2,2.5 --courses 8`;
+    * `ds-jax reproduce --only fleet` — the study of the report (design and tuned
+      flights, a batch of random courses with 95 % intervals).
+    """),
 ]
 
 
@@ -856,17 +1077,13 @@ NB04 = [
               f"{np.round(err, 2)} m; collision at horizons {np.asarray(pred.collision[slot]).tolist()}, "
               f"alert {bool(pred.alert[slot])}")
     print("record (any predicted collision):", bool(pred.record), "| stop:", bool(pred.stop))'''),
-    md("""
-    > **Fleet (ch.4) notebook** — `03_fleet_flight_and_sweeps.ipynb` (the quadral-fuzzy
-    > fleet in flight and its parameter sweeps) will sit between this one and notebook 02
-    > once the fleet physics API lands.
-    """),
 ]
 
 
 def main():
     for name, cells in (("01_fuzzy_engines_and_sweeps", NB01),
                         ("02_tank_prediction", NB02),
+                        ("03_fleet_flight_and_sweeps", NB03),
                         ("04_deepspatial", NB04)):
         print(write(name, cells).relative_to(HERE.parent))
 

@@ -30,3 +30,15 @@ def data_path(*parts) -> pathlib.Path:
         pytest.skip(f"external test data not found: {p} (set DS_JAX_SHARED or provide "
                     "../shared/data)")
     return p
+
+
+@pytest.fixture(scope="session")
+def tank_quick_dir(tmp_path_factory):
+    """A folder holding the quick ch.3 study's cached parts (``tank/*.json``), computed once
+    per session: tests/tank/test_study.py and tests/test_reproduce.py read the same run
+    (the study takes minutes on 2 cores)."""
+    from ds_jax.tank.study import tank_study
+
+    out = tmp_path_factory.mktemp("tank_quick")
+    tank_study(out, quick=True, progress=False)
+    return out

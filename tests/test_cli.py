@@ -196,10 +196,41 @@ def test_reproduce_unknown_study_is_usage_error(capsys):
     assert "nonsense" in capsys.readouterr().err
 
 
+def test_reproduce_help_lists_every_study(capsys):
+    from ds_jax import reproduce
+
+    with pytest.raises(SystemExit) as e:
+        main(["reproduce", "--help"])
+    assert e.value.code == 0
+    text = " ".join(capsys.readouterr().out.split())
+    assert ", ".join(reproduce.names()) in text and "fleet" in reproduce.names()
+
+
+def test_fleet_is_mounted(capsys, tmp_path):
+    """``ds-jax fleet fly|sweep`` reach ds_jax.fleet's commands; their value errors become
+    one ``ds-jax: error:`` line and exit status 2."""
+    for action, flag in (("fly", "--course"), ("sweep", "--axis")):
+        with pytest.raises(SystemExit) as e:
+            main(["fleet", action, "--help"])
+        assert e.value.code == 0
+        assert flag in capsys.readouterr().out
+    with pytest.raises(SystemExit) as e:
+        main(["fleet", "fly", "--out", str(tmp_path / "fly"), "--mode", "kinematic",
+              "--jitter", "-1"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("ds-jax: error: --jitter") and err.count("\n") == 1
+    with pytest.raises(SystemExit) as e:
+        main(["fleet", "fly"])  # --out is required (argparse)
+    assert e.value.code == 2
+
+
 def test_reproduce_quick(quick_report):
     rc, out = quick_report
     text = (out / "report.md").read_text(encoding="utf-8")
     assert "| quantity | thesis | ds_jax | note |" in text
+    html = (out / "report.html").read_text(encoding="utf-8")
+    assert html.startswith("<!DOCTYPE html>") and "data:image/png;base64," in html
     assert rc == 0, text[-3000:]
     assert "FAILED" not in text
     for name in thesis.names():

@@ -11,8 +11,8 @@ from ds_jax.tank.study import THESIS, tank_study
 
 
 @pytest.fixture(scope="module")
-def study(tmp_path_factory):
-    out = tmp_path_factory.mktemp("tank_study")
+def study(tank_quick_dir):
+    out = tank_quick_dir  # computed once per session (tests/conftest.py)
     md, rows = tank_study(out, quick=True, progress=False)
     return out, md, rows
 
