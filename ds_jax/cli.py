@@ -5,14 +5,14 @@
     ds-jax fuzzy eval ENGINE.fll --inputs 0.3,0.5 [--inputs ...] [--out FILE.fld]
     ds-jax fuzzy eval ENGINE.fll --inputs-file DATA.fld
     ds-jax fuzzy plot ENGINE.fll --out DIR
-    ds-jax reproduce [--out DIR] [--full] [--only fuzzy_controllers,tank,fleet,spatial]
+    ds-jax reproduce [--out DIR] [--full] [--only fuzzy_controllers,tank,distil,fleet,spatial]
     ds-jax fleet fly --course thesis|random --mode mjx|kinematic --out DIR [...]
     ds-jax fleet sweep --out DIR --axis NAME=V1,V2,... [--courses B] [...]
     ds-jax distil --out DIR [--seed S] [--quick] [--seeds K] [--hidden 6|16,16] [--resume]
     ds-jax export --out DIR [--params FILE] [--inference product|mamdani] [--only NAMES]
     ds-jax spatial frame --rgb RGB.png --depth D.png --depth-scale S --intrinsics FX FY CX CY
                          --model M.onnx --json OUT.json
-    ds-jax spatial run FOLDER --model M.onnx --out OUT.jsonl
+    ds-jax spatial run FOLDER --model M.onnx --out OUT.jsonl [--video OUT.mp4]
     ds-jax spatial ate GT.txt EST.txt [--align se3|sim3|none] [--json OUT.json]
     ds-jax spatial rpe GT.txt EST.txt [--delta N] [--json OUT.json]
     ds-jax spatial mot GT.txt HYP.txt [--distance iou|euclidean] [--threshold 0.5] [--json OUT]
