@@ -77,6 +77,7 @@ DATASET_VERSION = 1
 INDEX_FORMAT = "ds_jax.edge.index"
 INDEX_VERSION = 1
 _HEADER = "__ds_jax_header__"
+FRONTIER_VOXEL = 0.35  # voxel size / neighbourhood above which the far search is exhaustive
 INPUT_UNITS = {"share": "1", "neighbourhood": "m", "distance": "m", "radius": "m",
                "confidence": "1"}
 INPUT_DESCRIPTIONS = {
@@ -243,7 +244,11 @@ def experiment_case(config: DatasetConfig, k: int) -> Case:
                                 jnp.asarray(config.voxel_size, f64), capacity=cap)
         key = jax.random.fold_in(jax.random.key(config.seed), int(k))
         obs = observed_mask_core(key, g.points, g.mask, jnp.asarray(share, f64), mode=mode)
-        st = neighbourhood_stats_core(g.points, g.mask, obs, jnp.asarray(nb, f64))
+        # the frontier search is exact only for voxels finer than ~0.35 neighbourhoods
+        # (ds_jax.tank._confidence: covering radius < FRONTIER·nb/2); coarser grids take
+        # the exhaustive nearest-observed search instead of leaving distances infinite
+        far = "frontier" if config.voxel_size <= FRONTIER_VOXEL * nb else "all"
+        st = neighbourhood_stats_core(g.points, g.mask, obs, jnp.asarray(nb, f64), far=far)
         x = jnp.stack([st.share, jnp.full((cap,), nb, f64), st.distance,
                        jnp.full((cap,), r, f64)], axis=1)  # ch.3 §4.6 inputs, INPUT_NAMES
         eng = confidence_engine()
@@ -252,6 +257,10 @@ def experiment_case(config: DatasetConfig, k: int) -> Case:
         obs_np = np.asarray(obs)[mask]
         feats = np.where(obs_np[:, None], 0.0, np.asarray(x)[mask])
         conf = np.where(obs_np, 1.0, np.asarray(y)[mask])
+        if not (np.all(np.isfinite(feats)) and np.all(np.isfinite(conf))):
+            raise ValueError(f"experiment {k} {exps[int(k)]}: non-finite FIS inputs or targets "
+                             f"(voxel_size {config.voxel_size} m; an observation share that "
+                             f"leaves no observed voxel?)")
         return Case(np.asarray(g.points)[mask], obs_np, feats, conf, r)
 
 

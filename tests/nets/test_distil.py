@@ -92,6 +92,18 @@ def test_dataset_counts_and_row_layout(tiny):
     assert counts["thesis"]["rows"] == 268_705 and "inconsistent" in counts["note"]
 
 
+def test_coarse_voxels_give_finite_exact_distances():
+    """0.6 m voxels in a 6 m tank (coarser than the frontier search covers): every
+    unobserved voxel's distance is the brute-force nearest observed one, none infinite."""
+    cfg = D.DatasetConfig(diameters=(6.0,), voxel_size=0.6, shares=(0.2,), modes=("grouped",))
+    c = D.experiment_case(cfg, 0)
+    obs, un = c.voxels[c.observed], c.voxels[~c.observed]
+    d = np.sqrt(((un[:, None, :] - obs[None, :, :]) ** 2).sum(-1))
+    f = c.features[~c.observed]
+    assert np.all(np.isfinite(f)) and np.all(np.isfinite(c.confidence))
+    np.testing.assert_allclose(f[:, 2], d.min(1), rtol=0, atol=1e-9)
+
+
 def test_features_match_brute_force_and_target_matches_tank_api():
     from ds_jax.tank import voxel_confidence
 
