@@ -30,6 +30,7 @@ import re
 import sys
 
 from . import __version__
+from ._util import positive_int
 
 PROG = "ds-jax"
 _NUMBER_LIST = re.compile(r"^\s*-[0-9.]")
@@ -42,16 +43,6 @@ class UsageError(Exception):
 def _fail(message: str):
     print(f"{PROG}: error: {' '.join(str(message).split())}", file=sys.stderr)
     raise SystemExit(2)
-
-
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {v}")
-    return v
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -80,7 +71,7 @@ def _parser() -> argparse.ArgumentParser:
                      help=".fld file, or a whitespace/comma separated table with a header of "
                           "input names (any order, extra columns ignored) or no header "
                           "(columns in input order)")
-    ev.add_argument("--resolution", type=_positive_int, default=100, metavar="N",
+    ev.add_argument("--resolution", type=positive_int, default=100, metavar="N",
                     help="resolution of integral defuzzifiers whose line gives none "
                          "(default: %(default)s, fuzzylite 6)")
     ev.add_argument("--float32", action="store_true",
@@ -94,9 +85,9 @@ def _parser() -> argparse.ArgumentParser:
                                      "(a curve for single-input outputs), as PNG files.")
     pl.add_argument("engine", metavar="ENGINE.fll", help="fuzzylite engine file")
     pl.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
-    pl.add_argument("--grid", type=_positive_int, default=41, metavar="N",
+    pl.add_argument("--grid", type=positive_int, default=41, metavar="N",
                     help="surface grid points per axis (default: %(default)s)")
-    pl.add_argument("--resolution", type=_positive_int, default=100, metavar="N",
+    pl.add_argument("--resolution", type=positive_int, default=100, metavar="N",
                     help="as for eval (default: %(default)s)")
 
     rp = sub.add_parser("reproduce", help="regenerate the thesis's results into a report",

@@ -22,28 +22,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import pathlib
 
-
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {v}")
-    return v
-
-
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
-    return v
+from .._util import json_default, positive_float, positive_int
 
 
 def _rays(text: str):
@@ -76,22 +57,22 @@ def _setup_args(p: argparse.ArgumentParser, mode_default: str, horizon: float,
     p.add_argument("--mode", choices=("mjx", "kinematic"), default=mode_default,
                    help="physics: MuJoCo MJX or the kinematic surrogate (default: "
                         "%(default)s)")
-    p.add_argument("--horizon", type=_positive_float, default=horizon, metavar="S",
+    p.add_argument("--horizon", type=positive_float, default=horizon, metavar="S",
                    help="flight duration in seconds (default: %(default)s)")
     p.add_argument("--sensing", choices=("sr4000", "omniscient"), default="sr4000",
                    help="the leader's depth sensor, or the exact closest points "
                         "(default: %(default)s)")
     p.add_argument("--rays", type=_rays, default=(176, 144), metavar="NHxNV",
                    help="sensor rays (default: 176x144, the SR4000)")
-    p.add_argument("--points", type=_positive_int, default=32, metavar="M",
+    p.add_argument("--points", type=positive_int, default=32, metavar="M",
                    help="nearest cloud points given to the controllers (default: "
                         "%(default)s)")
-    p.add_argument("--n-face", type=_positive_int, default=8, metavar="F",
+    p.add_argument("--n-face", type=positive_int, default=8, metavar="F",
                    help="self-preservation vectors per cube-face side (6 F^2 vectors; "
                         "default: %(default)s)")
     p.add_argument("--dt", type=float, default=0.002, metavar="S",
                    help="physics time step, s (default: %(default)s)")
-    p.add_argument("--substeps", type=_positive_int, default=25, metavar="K",
+    p.add_argument("--substeps", type=positive_int, default=25, metavar="K",
                    help="physics steps per control period (default: %(default)s)")
     p.add_argument("--variant", choices=("design", "tuned"), default=variant_default,
                    help="controller settings: as designed, or ds_jax.fleet.study.TUNED "
@@ -135,7 +116,7 @@ def add_sweep_args(s: argparse.ArgumentParser) -> None:
                         "cube_half, escape_speed, safe_distance, hold_s, memory_s, "
                         "mf:<engine>.<in|out><i>). Default: switch_distance=1.5,2,2.5 and "
                         "mf:deviation.out0=0.3,0.6,1")
-    s.add_argument("--courses", type=_positive_int, default=8, metavar="B",
+    s.add_argument("--courses", type=positive_int, default=8, metavar="B",
                    help="random courses per grid point (default: %(default)s)")
     s.add_argument("--seed", type=int, default=0, metavar="S", help="(default: %(default)s)")
     _setup_args(s, "kinematic", 60.0)
@@ -184,7 +165,7 @@ def cmd_fly(args) -> int:
     doc.update({"course": args.course, "seed": args.seed, "variant": args.variant,
                 "setup": study._setup_dict(setup), "start_jitter_m": jitter,
                 "thesis_max_deviation_m": study.THESIS["max_deviation_m"]})
-    (out / "metrics.json").write_text(json.dumps(doc, indent=1, default=study._json_default)
+    (out / "metrics.json").write_text(json.dumps(doc, indent=1, default=json_default)
                                       + "\n")
     np.savez_compressed(out / "log.npz", **log)
     cd = {"start": np.asarray(course.start), "goal": np.asarray(course.goal),
@@ -230,7 +211,7 @@ def cmd_sweep(args) -> int:
               "first_avoid_s", "time_to_goal_s"):
         a = np.asarray(getattr(res, k), float)
         doc[k] = np.where(np.isfinite(a), a, np.nan).tolist()
-    (out / "sweep.json").write_text(json.dumps(doc, indent=1, default=study._json_default)
+    (out / "sweep.json").write_text(json.dumps(doc, indent=1, default=json_default)
                                     .replace("NaN", "null") + "\n")
     plot_heatmaps(res, out / "heatmaps.png", f"{b} random courses, {setup.mode}")
     print(out / "sweep.json")

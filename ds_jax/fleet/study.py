@@ -23,15 +23,13 @@ chunk by chunk):
 
 from __future__ import annotations
 
-import hashlib
-import json
 import math
-import os
 import pathlib
-import tempfile
 import time
 
 import numpy as np
+
+from .._util import cached_json as _cached
 
 #: The thesis's result (ch.4 §IV): no collision; worker–leader distances within 20 cm.
 THESIS = {"max_deviation_m": 0.20, "collisions": 0}
@@ -78,43 +76,6 @@ TUNED = {"mf:leader_position.out0": 0.37, "mf:leader_position.out2": 0.15,
          "cube_half": 0.6, "escape_speed": 0.5, "memory_s": 30.0}
 
 DRONES = ("leader", "middle", "left", "right")  # fleet order: leader, vd_cruiser rows
-
-
-# ----------------------------------------------------------------------------- cache
-
-
-def _atomic_json(path: pathlib.Path, obj) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        json.dump(obj, fh, indent=1, default=_json_default)
-    os.replace(tmp, path)
-
-
-def _json_default(x):
-    if isinstance(x, (np.floating, np.integer)):
-        return x.item()
-    if isinstance(x, np.bool_):
-        return bool(x)
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    return str(x)
-
-
-def _cached(folder: pathlib.Path, name: str, settings: dict, compute):
-    """``compute()`` cached in ``folder/name.json`` under a hash of ``settings``."""
-    key = hashlib.sha256(json.dumps(settings, sort_keys=True, default=str).encode()).hexdigest()
-    path = folder / f"{name}.json"
-    if path.exists():
-        try:
-            old = json.loads(path.read_text())
-            if old.get("_key") == key:
-                return old["result"]
-        except (json.JSONDecodeError, KeyError):
-            pass  # truncated or foreign: recompute
-    result = compute()
-    _atomic_json(path, {"_key": key, "settings": settings, "result": result})
-    return result
 
 
 # ----------------------------------------------------------------------------- plots

@@ -39,6 +39,8 @@ import math
 import pathlib
 import sys
 
+from .._util import positive_float, positive_int
+
 TRACKER_CHOICES = ("kalman", "syntax", "none")
 
 
@@ -59,26 +61,6 @@ def _conf(text: str) -> float:
         raise argparse.ArgumentTypeError(f"expected a number in [0, 1), got {text!r}") from None
     if not (0.0 <= v < 1.0):
         raise argparse.ArgumentTypeError(f"expected a number in [0, 1), got {text!r}")
-    return v
-
-
-def _positive(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return v
-
-
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {v}")
     return v
 
 
@@ -120,7 +102,7 @@ def add_parsers(subparsers) -> None:
     f.add_argument("--rgb", required=True, metavar="RGB.png", help="colour image")
     f.add_argument("--depth", required=True, metavar="DEPTH.png",
                    help="16-bit depth PNG registered to the colour image (0 = no depth)")
-    f.add_argument("--depth-scale", required=True, type=_positive, metavar="S",
+    f.add_argument("--depth-scale", required=True, type=positive_float, metavar="S",
                    help="depth units per metre (1000: millimetres, 5000: TUM)")
     f.add_argument("--intrinsics", required=True, nargs=4, type=float,
                    metavar=("FX", "FY", "CX", "CY"),
@@ -143,7 +125,7 @@ def add_parsers(subparsers) -> None:
                    help="folder layout (default: %(default)s)")
     r.add_argument("--intrinsics", nargs=4, type=float, metavar=("FX", "FY", "CX", "CY"),
                    help="pinhole intrinsics in pixels (default: the layout's preset)")
-    r.add_argument("--capacity", type=_positive_int, default=32, metavar="K",
+    r.add_argument("--capacity", type=positive_int, default=32, metavar="K",
                    help="tokens per frame; lower-scoring detections are dropped "
                         "(default: %(default)s)")
     r.add_argument("--tracker", choices=TRACKER_CHOICES, default="kalman",
@@ -155,14 +137,14 @@ def add_parsers(subparsers) -> None:
                         "(default: %(default)s)")
     r.add_argument("--horizons", nargs="+", type=_seconds, default=[1.0, 3.0, 5.0],
                    metavar="S", help="prediction horizons in seconds (default: 1 3 5)")
-    r.add_argument("--max-frames", type=_positive_int, default=None, metavar="N",
+    r.add_argument("--max-frames", type=positive_int, default=None, metavar="N",
                    help="stop after N frames")
     r.add_argument("--mot", metavar="OUT.txt",
                    help="also write the tracked tokens as MOTChallenge rows")
     r.add_argument("--video", metavar="OUT.mp4",
                    help="also write a video: each image with its tokens beside the top view "
                    "(Figs. 4-5); PNG frames in OUT_frames/ if the mp4v codec is missing")
-    r.add_argument("--video-fps", type=_positive, default=None, metavar="FPS",
+    r.add_argument("--video-fps", type=positive_float, default=None, metavar="FPS",
                    help="video frame rate (default: from the timestamps)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.set_defaults(frame_handler=_cmd_run)

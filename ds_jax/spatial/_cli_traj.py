@@ -22,19 +22,10 @@ import json
 import pathlib
 import sys
 
+from .._util import positive_int
 from ._trajectory import ALIGNMENTS, TRAJ_MAX_DIFFERENCE, ate, rpe
 
 _ORDER = ("rmse", "mean", "median", "std", "min", "max")
-
-
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {v}")
-    return v
 
 
 def _seconds(text: str) -> float:
@@ -77,7 +68,7 @@ def add_parsers(subparsers) -> None:
                     "associated frames apart; reproduces 'evo_rpe tum GT EST --delta N "
                     "--delta_unit f'.")
     _common(r, "none")
-    r.add_argument("--delta", type=_positive_int, default=1, metavar="N",
+    r.add_argument("--delta", type=positive_int, default=1, metavar="N",
                    help="frame offset of the pose pairs (default: %(default)s)")
     r.add_argument("--all-pairs", action="store_true",
                    help="use every pair (i, i+N), not only (0, N), (N, 2N), ...")

@@ -31,15 +31,13 @@ same settings reuses finished parts; the batch is cached scene by scene):
 
 from __future__ import annotations
 
-import hashlib
-import json
 import math
-import os
 import pathlib
-import tempfile
 import time
 
 import numpy as np
+
+from .._util import cached_json as _cached
 
 #: Thesis numbers (ch.5 §4 Table 2 and Accuracy and Precision; ch.6 §III-C, §IV Table II).
 THESIS = {
@@ -65,43 +63,6 @@ EGO = {"on": "groundtruth", "off": "none"}
 LABEL = {"kalman": "ours (Kalman)", "syntax": "thesis matcher (ch.6)"}
 HORIZONS = (1.0, 3.0, 5.0)
 _S = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])  # camera -> sensor
-
-
-# ----------------------------------------------------------------------------- cache
-
-
-def _json_default(x):
-    if isinstance(x, (np.floating, np.integer)):
-        return x.item()
-    if isinstance(x, np.bool_):
-        return bool(x)
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    return str(x)
-
-
-def _atomic_json(path: pathlib.Path, obj) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        json.dump(obj, fh, indent=1, default=_json_default)
-    os.replace(tmp, path)
-
-
-def _cached(folder: pathlib.Path, name: str, settings: dict, compute):
-    """``compute()`` cached in ``folder/name.json`` under a hash of ``settings``."""
-    key = hashlib.sha256(json.dumps(settings, sort_keys=True, default=str).encode()).hexdigest()
-    path = folder / f"{name}.json"
-    if path.exists():
-        try:
-            old = json.loads(path.read_text())
-            if old.get("_key") == key:
-                return old["result"]
-        except (json.JSONDecodeError, KeyError):
-            pass  # truncated or foreign: recompute
-    result = compute()
-    _atomic_json(path, {"_key": key, "settings": settings, "result": result})
-    return result
 
 
 # ----------------------------------------------------------------------------- setup
