@@ -93,3 +93,24 @@ def positive_float(text: str) -> float:
     if not (math.isfinite(v) and v > 0):
         raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
     return v
+
+
+def standalone_main(argv, prog: str, description: str, add_parsers, handle, dest: str) -> int:
+    """The standalone entry of a subcommand module: builds a parser whose subcommands
+    ``add_parsers(subparsers)`` adds, parses ``argv`` (``sys.argv[1:]`` when None) and
+    returns ``handle(args)``. A missing file, a bad value or an OS error ends with one line
+    ``PROG: error: ...`` on stderr and exit status 2 (no traceback)."""
+    import sys
+
+    p = argparse.ArgumentParser(prog=prog, description=description)
+    sub = p.add_subparsers(dest=dest, metavar="COMMAND", required=True)
+    add_parsers(sub)
+    args = p.parse_args(sys.argv[1:] if argv is None else list(argv))
+    try:
+        return handle(args)
+    except FileNotFoundError as e:
+        msg = f"{e.filename}: no such file" if e.filename else str(e)
+    except (ValueError, OSError) as e:
+        msg = str(e)
+    print(f"{prog}: error: {' '.join(msg.split())}", file=sys.stderr)
+    raise SystemExit(2)

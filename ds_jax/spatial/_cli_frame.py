@@ -37,9 +37,8 @@ import argparse
 import json
 import math
 import pathlib
-import sys
 
-from .._util import positive_float, positive_int
+from .._util import positive_float, positive_int, standalone_main
 
 TRACKER_CHOICES = ("kalman", "syntax", "none")
 
@@ -247,15 +246,4 @@ def main(argv: list[str] | None = None, prog: str = "ds-jax spatial") -> int:
 
     A bad file or value ends with one line ``PROG: error: ...`` on stderr and exit status 2.
     """
-    p = argparse.ArgumentParser(prog=prog, description="DeepSpatial frame and sequence tools.")
-    sub = p.add_subparsers(dest="frame_command", metavar="COMMAND", required=True)
-    add_parsers(sub)
-    args = p.parse_args(sys.argv[1:] if argv is None else list(argv))
-    try:
-        return handle(args)
-    except FileNotFoundError as e:
-        msg = f"{e.filename}: no such file" if e.filename else str(e)
-    except (ValueError, OSError) as e:
-        msg = str(e)
-    print(f"{prog}: error: {' '.join(msg.split())}", file=sys.stderr)
-    raise SystemExit(2)
+    return standalone_main(argv, prog, "DeepSpatial frame and sequence tools.", add_parsers, handle, "frame_command")

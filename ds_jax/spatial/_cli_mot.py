@@ -24,8 +24,8 @@ import argparse
 import json
 import math
 import pathlib
-import sys
 
+from .._util import standalone_main
 from ._metrics import DISTANCES, evaluate_mot, read_mot
 
 _PRINT = ("mota", "motp", "idf1", "idp", "idr", "num_switches", "num_false_positives",
@@ -98,15 +98,4 @@ def main(argv: list[str] | None = None, prog: str = "ds-jax spatial") -> int:
 
     A bad file or value ends with one line ``PROG: error: ...`` on stderr and exit status 2.
     """
-    p = argparse.ArgumentParser(prog=prog, description="Multi-object tracking metrics.")
-    sub = p.add_subparsers(dest="mot_command", metavar="COMMAND", required=True)
-    add_parsers(sub)
-    args = p.parse_args(sys.argv[1:] if argv is None else list(argv))
-    try:
-        return handle(args)
-    except FileNotFoundError as e:
-        msg = f"{e.filename}: no such file" if e.filename else str(e)
-    except (ValueError, OSError) as e:
-        msg = str(e)
-    print(f"{prog}: error: {' '.join(msg.split())}", file=sys.stderr)
-    raise SystemExit(2)
+    return standalone_main(argv, prog, "Multi-object tracking metrics.", add_parsers, handle, "mot_command")

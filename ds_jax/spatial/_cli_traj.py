@@ -20,9 +20,8 @@ from __future__ import annotations
 import argparse
 import json
 import pathlib
-import sys
 
-from .._util import positive_int
+from .._util import positive_int, standalone_main
 from ._trajectory import ALIGNMENTS, TRAJ_MAX_DIFFERENCE, ate, rpe
 
 _ORDER = ("rmse", "mean", "median", "std", "min", "max")
@@ -115,15 +114,4 @@ def main(argv: list[str] | None = None, prog: str = "ds-jax spatial") -> int:
 
     A bad file or value ends with one line ``PROG: error: ...`` on stderr and exit status 2.
     """
-    p = argparse.ArgumentParser(prog=prog, description="Trajectory error metrics.")
-    sub = p.add_subparsers(dest="traj_command", metavar="COMMAND", required=True)
-    add_parsers(sub)
-    args = p.parse_args(sys.argv[1:] if argv is None else list(argv))
-    try:
-        return handle(args)
-    except FileNotFoundError as e:
-        msg = f"{e.filename}: no such file" if e.filename else str(e)
-    except (ValueError, OSError) as e:
-        msg = str(e)
-    print(f"{prog}: error: {' '.join(msg.split())}", file=sys.stderr)
-    raise SystemExit(2)
+    return standalone_main(argv, prog, "Trajectory error metrics.", add_parsers, handle, "traj_command")
