@@ -42,3 +42,50 @@ def tank_quick_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("tank_quick")
     tank_study(out, quick=True, progress=False)
     return out
+
+
+# --------------------------------------------------------------------------- XLA memory maps
+# Every compiled XLA:CPU program holds a few memory mappings; the whole suite compiles
+# thousands of programs in one process, and past the kernel's vm.max_map_count (65,530 by
+# default) LLVM's allocator fails and the process dies with a segmentation fault inside a
+# later compile. Between test modules, once the process holds more than MAP_SHARE of that
+# limit, the compiled programs are dropped (jax.clear_caches()); tests that share compiled
+# functions do so within a module, so this costs a few recompiles, not behaviour.
+MAP_SHARE = 0.4
+_MAPS = {"max": 0, "clears": 0}
+
+
+def _map_count() -> int:
+    try:
+        with open("/proc/self/maps", "rb") as fh:
+            return sum(1 for _ in fh)
+    except OSError:  # not Linux
+        return 0
+
+
+def _map_limit() -> int:
+    try:
+        return int(pathlib.Path("/proc/sys/vm/max_map_count").read_text())
+    except (OSError, ValueError):
+        return 0
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _bounded_memory_maps():
+    yield
+    n = _map_count()
+    _MAPS["max"] = max(_MAPS["max"], n)
+    limit = _map_limit()
+    if limit and n > MAP_SHARE * limit:
+        import gc
+
+        jax.clear_caches()
+        gc.collect()
+        _MAPS["clears"] += 1
+
+
+def pytest_terminal_summary(terminalreporter):
+    if _MAPS["max"]:
+        terminalreporter.write_line(
+            f"memory maps: at most {_MAPS['max']} between modules (limit {_map_limit()}); "
+            f"compiled programs dropped {_MAPS['clears']} time(s)")
