@@ -48,13 +48,12 @@ import math
 import os
 import pathlib
 import sys
-import tempfile
 import time
 from typing import NamedTuple
 
 import numpy as np
 
-from ._util import positive_float, positive_int
+from ._util import atomic_write, positive_float, positive_int
 
 THESIS_DIAMETERS = (6.0, 10.0, 14.6, 18.25)  # m, ch.3 §4.6
 THESIS_SHARES = (0.01, 0.20, 0.40, 0.60, 0.99)  # observed fractions, ch.3 §4.6
@@ -298,16 +297,9 @@ def save_dataset(path, ds: Dataset) -> pathlib.Path:
     """Writes ``ds`` as an ``.npz`` (no pickle) atomically."""
     path = pathlib.Path(path)
     blob = np.frombuffer(json.dumps(ds.meta).encode(), np.uint8)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, **{_HEADER: blob, "x": ds.x, "y": ds.y, "experiment": ds.experiment,
-                            "voxel": ds.voxel, "n_voxels": ds.n_voxels,
-                            "n_observed": ds.n_observed})
-        os.replace(tmp, path)
-    except BaseException:
-        pathlib.Path(tmp).unlink(missing_ok=True)
-        raise
+    arrays = {_HEADER: blob, "x": ds.x, "y": ds.y, "experiment": ds.experiment,
+              "voxel": ds.voxel, "n_voxels": ds.n_voxels, "n_observed": ds.n_observed}
+    atomic_write(path, lambda fh: np.savez(fh, **arrays))
     return path
 
 

@@ -31,19 +31,41 @@ def json_default(x):
     return str(x)
 
 
-def atomic_json(path, obj) -> None:
-    """Writes ``obj`` as JSON to ``path`` atomically (a reader sees the old file or the new
-    one, never a truncated one); creates the parent folders."""
+def atomic_write(path, write) -> pathlib.Path:
+    """Calls ``write(fh)`` on a binary temporary file beside ``path``, syncs it and renames
+    it over ``path``: a reader (or a run interrupted at any point) sees the old file or the
+    new one, never a truncated one. The temporary file is removed on any failure; the
+    folder must exist."""
     path = pathlib.Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    parent = path.parent if str(path.parent) else pathlib.Path(".")
+    fd, tmp = tempfile.mkstemp(dir=parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(obj, fh, indent=1, default=json_default)
+        with os.fdopen(fd, "wb") as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
         os.replace(tmp, path)
     except BaseException:
         pathlib.Path(tmp).unlink(missing_ok=True)
         raise
+    try:  # make the rename durable too (POSIX; best effort elsewhere)
+        dfd = os.open(parent, os.O_RDONLY)
+        try:
+            os.fsync(dfd)
+        finally:
+            os.close(dfd)
+    except OSError:
+        pass
+    return path
+
+
+def atomic_json(path, obj) -> None:
+    """Writes ``obj`` as JSON to ``path`` atomically (:func:`atomic_write`); creates the
+    parent folders; numpy values are converted (:func:`json_default`)."""
+    path = pathlib.Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(obj, indent=1, default=json_default).encode("utf-8")
+    atomic_write(path, lambda fh: fh.write(text))
 
 
 def settings_key(settings: dict) -> str:

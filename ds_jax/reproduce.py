@@ -31,6 +31,8 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from ._util import cached_json
+
 REPORT = "report.md"
 
 #: Whether the running studies show their own progress (set by :func:`run`).
@@ -320,8 +322,6 @@ def distil(outdir: pathlib.Path, quick: bool):
     """ch.3 §4.6: the confidence FIS distilled into the thesis's 4-6-1 net on the
     40-experiment data set (quick: 2 tanks at 0.4 m voxels, 8 epochs); MSE per split and
     the net's time per voxel. Cached in ``distil/study.json`` (a rerun trains nothing)."""
-    import json
-
     from . import _cli_distil as D
     from .nets import load_params
 
@@ -331,16 +331,8 @@ def distil(outdir: pathlib.Path, quick: bool):
     key = {"quick": bool(quick), "seeds": seeds, "version": DISTIL_VERSION,
            "dataset": dict(D.QUICK_DATASET) if quick else {},
            "train": dict(D.QUICK_TRAIN) if quick else {}}
-    cache = folder / "study.json"
-    res = None
-    if cache.exists() and (folder / "confidence_mlp.npz").exists():
-        try:
-            old = json.loads(cache.read_text(encoding="utf-8"))
-            if old.get("key") == json.loads(json.dumps(key)):
-                res = old["result"]
-        except (json.JSONDecodeError, KeyError):
-            res = None
-    if res is None:
+
+    def compute():
         from tqdm.auto import tqdm
 
         from .nets import TrainConfig
@@ -357,10 +349,9 @@ def distil(outdir: pathlib.Path, quick: bool):
                                  "counts", "best_seed", "epochs_trained", "timing")}
         res["net_s_per_voxel"] = _net_seconds_per_voxel(params, np.asarray(ds.x))
         res["figures"] = sorted(p.name for p in folder.glob("fig1*.png"))
-        tmp = cache.with_suffix(".tmp")
-        tmp.write_text(json.dumps({"key": key, "result": res}, indent=1, default=float),
-                       encoding="utf-8")
-        tmp.replace(cache)
+        return res
+
+    res = cached_json(folder, "study", key, compute)
     ours = res["counts"]["ours"]
     arch = res["architecture"]
     net = "-".join(str(n) for n in arch["sizes"])

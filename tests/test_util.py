@@ -6,7 +6,14 @@ import json
 import numpy as np
 import pytest
 
-from ds_jax._util import atomic_json, cached_json, positive_float, positive_int
+from ds_jax._util import (
+    atomic_json,
+    atomic_write,
+    cached_json,
+    positive_float,
+    positive_int,
+    standalone_main,
+)
 
 
 def test_atomic_json_leaves_no_temporary_and_converts_numpy(tmp_path):
@@ -62,3 +69,34 @@ def test_positive_float_rejects(text):
 def test_types_accept():
     assert positive_int("7") == 7
     assert positive_float("2.5e-3") == 2.5e-3
+
+
+def test_atomic_write_interrupted_mid_write_keeps_the_old_file(tmp_path):
+    p = tmp_path / "w.bin"
+    atomic_write(p, lambda fh: fh.write(b"old"))
+
+    def half(fh):
+        fh.write(b"new, half writ")
+        raise KeyboardInterrupt  # the user stops the run mid-write
+
+    with pytest.raises(KeyboardInterrupt):
+        atomic_write(p, half)
+    assert p.read_bytes() == b"old"
+    assert [f.name for f in tmp_path.iterdir()] == ["w.bin"]
+
+
+def test_standalone_main_turns_errors_into_one_line(capsys, tmp_path):
+    def add(sub):
+        sub.add_parser("go").add_argument("path")
+
+    def handle(args):
+        return len(open(args.path).read())
+
+    (tmp_path / "a.txt").write_text("abc")
+    assert standalone_main(["go", str(tmp_path / "a.txt")], "prog", "d", add, handle, "c") == 3
+    with pytest.raises(SystemExit) as e:
+        standalone_main(["go", str(tmp_path / "missing")], "prog", "d", add, handle, "c")
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("prog: error: ") and "missing: no such file" in err
+    assert err.count("\n") == 1

@@ -23,13 +23,13 @@ import hashlib
 import json
 import logging
 import math
-import os
 import pathlib
-import tempfile
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
+
+from .._util import atomic_write
 
 try:
     import onnxruntime as ort
@@ -306,21 +306,7 @@ def manifest_path(model_path) -> pathlib.Path:
 
 
 def _atomic_write_bytes(path, data: bytes) -> None:
-    path = pathlib.Path(path)
-    parent = path.parent if str(path.parent) else pathlib.Path(".")
-    fd, tmp = tempfile.mkstemp(dir=parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    atomic_write(path, lambda fh: fh.write(data))
 
 
 def write_manifest(path, manifest: Manifest | Mapping) -> pathlib.Path:

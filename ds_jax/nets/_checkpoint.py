@@ -22,9 +22,7 @@ from __future__ import annotations
 
 import itertools
 import json
-import os
 import pathlib
-import tempfile
 import zipfile
 from collections.abc import Mapping
 
@@ -32,6 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._util import atomic_write
 from ._mlp import ACTIVATIONS, Dense, MLPParams, Normaliser, check_params
 
 HEADER_KEY = "__ds_jax_header__"
@@ -70,27 +69,7 @@ def _atomic_savez(path, header: dict, arrays: dict) -> pathlib.Path:
         raise FileNotFoundError(f"directory {str(parent)!r} does not exist")
     blob = np.frombuffer(json.dumps(header).encode("utf-8"), dtype=np.uint8)
     payload = {HEADER_KEY: blob, **arrays}
-    fd, tmp = tempfile.mkstemp(dir=parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, **payload)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    try:  # make the rename durable too (POSIX; best effort elsewhere)
-        dfd = os.open(parent, os.O_RDONLY)
-        try:
-            os.fsync(dfd)
-        finally:
-            os.close(dfd)
-    except OSError:
-        pass
+    atomic_write(path, lambda fh: np.savez(fh, **payload))
     return path
 
 
@@ -119,7 +98,7 @@ def _read_npz(path, fmt: str, max_version: int, loader_hint: str):
     except _Foreign as e:
         raise ValueError(f"{str(path)!r} is not a {fmt} file: {e}") from None
     except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError,
-            NotImplementedError) as e:
+            RuntimeError) as e:  # RuntimeError: zipfile's unsupported-compression error
         raise ValueError(f"{str(path)!r} is not a readable {fmt} file (truncated or "
                          f"corrupt: {type(e).__name__}: {e})") from None
     try:

@@ -27,13 +27,13 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import pathlib
 import re
-import tempfile
 import warnings
 
 import numpy as np
+
+from .._util import atomic_write
 
 FORMAT = "ds_jax.parallel.checkpoint"
 VERSION = 1
@@ -134,21 +134,7 @@ def _file_sha256(path: pathlib.Path) -> str:
     return h.hexdigest()
 
 
-def _atomic_write(path: pathlib.Path, write):
-    """Calls ``write(fh)`` on a temporary file next to ``path``, then replaces ``path``."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+_atomic_write = atomic_write
 
 
 def _write_json(path: pathlib.Path, obj):
