@@ -551,7 +551,9 @@ def _defuzzify(var: OutputVariable, op, chs, env, xin, n_in, dtype, method="grid
         return jnp.where(finite, out, jnp.nan), valid
     if name == "ExactCentroid":
         if nb:
-            raise NotImplementedError("ExactCentroid has no batch-minor form; vmap step")
+            # batch_minor_supported() sends ExactCentroid engines to the vmapped path
+            raise ValueError("defuzzifier ExactCentroid: expected a per-sample call (its "
+                             "sorts have no batch-minor form; use make_inference + vmap)")
         return _exact_centroid(var, op, chs, env, xin, n_in, dtype), valid
     # weighted defuzzifiers: one (w, z) per activation
     ws, zs = [], []

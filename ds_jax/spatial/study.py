@@ -3,7 +3,7 @@
 Parts (each cached as JSON under ``outdir/spatial/``, written atomically; a rerun with the
 same settings reuses finished parts; the batch is cached scene by scene):
 
-* ``scene_XXXX``: a synthetic scene with ground truth — people walking past a moving sensor
+* ``scene_<i>`` (four-digit scene index): a synthetic scene with ground truth — people walking past a moving sensor
   (the robot drives a gentle random arc, each walker crosses the robot's path ahead of it at
   a random time, angle and speed), depth ray cast (:func:`~._scene.render`), detections from
   the ground truth with box noise, misses and false positives
