@@ -332,6 +332,9 @@ def main(argv=None) -> int:
     ap.add_argument("--parts", default=None,
                     help="comma list of fit,cap,confidence,tanks (default: all; --gpu: "
                          "confidence,tanks)")
+    ap.add_argument("--batches", default=None,
+                    help="comma list of tank batch sizes for the tanks part (default: 4,16; "
+                         "--gpu: 256,1024,4096)")
     ap.add_argument("--device-tag", default=None, help="machine description for the table")
     args = ap.parse_args(argv)
     args.repeats = 2 if args.quick else 7
@@ -340,8 +343,8 @@ def main(argv=None) -> int:
     default_parts = "confidence,tanks" if args.gpu else "fit,cap,confidence,tanks"
     parts = [p.strip() for p in (args.parts or default_parts).split(",") if p.strip()]
     args.decimations = (4,) if args.gpu else (8, 4)
-    args.tank_batches = ((256, 1024) if args.gpu else
-                         ((4,) if args.quick else (4, 16)))
+    args.tank_batches = (tuple(int(x) for x in args.batches.split(",")) if args.batches else
+                         (256, 1024, 4096) if args.gpu else ((4,) if args.quick else (4, 16)))
 
     import jax
 

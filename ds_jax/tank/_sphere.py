@@ -17,12 +17,18 @@ Methods
 ``"robust"``     RANSAC over 4-point minimal samples (``n_hypotheses`` drawn with
                  ``jax.random`` from ``key``) scored by their least-quantile residual on a
                  random subset (MSAC when ``threshold`` is given), then ``rounds`` of
-                 iteratively reweighted Gauss-Newton: points within ``k·σ`` get Welsch
-                 weights ``exp(-½(res/σ)²)``, and σ is re-estimated from the cleaner side of
-                 the band (range-sensor outliers lie in front of the surface, on one side;
-                 each side's truncation-corrected RMS estimates σ and the smaller is used).
-                 On a 3 % cap the radius is ~15x more sensitive than the sagitta, so this
-                 one-sided, smooth weighting matters: see tests/tank/test_sphere.py.
+                 iteratively reweighted Gauss-Newton. σ is re-estimated from the cleaner
+                 side of the 3σ band (range-sensor outliers lie in front of the surface, on
+                 one side; each side's truncation-corrected RMS estimates σ and the smaller
+                 is used). Points within 4σ get their inlier posterior under N(0, σ) against
+                 a one-sided background ``λ·Φ(-res/σ)`` (clutter only inside the wall). λ is
+                 not fitted freely: per ring of the cap (8 equal-area rings about its axis)
+                 it is the count at 2.5σ < -res <= 4.5σ minus the mirrored Gaussian tail at
+                 2.5σ < res <= 4.5σ, per unit res and per inlier. With the right λ the
+                 weighted normal equations are unbiased, and inliers keep weight ~1 (the
+                 earlier Welsch weights lost ~40 % efficiency). On a 3 % cap the radius is
+                 ~15x more sensitive than the sagitta, so a background that varies from rim
+                 to centre matters: see tests/tank/test_sphere.py.
 
 Everything in the core is written for ONE point set ``points (N, 3)``, ``weights (N,)``,
 ``mask (N,) bool`` (False = padding) and is ``jax.vmap``-able over padded batches; input
@@ -177,11 +183,12 @@ def _sphere4(p4):
     return jnp.where(ok, c, 0.0), jnp.where(ok, jnp.sqrt(jnp.maximum(r2, 0.0)), 1.0), ok
 
 
-def _kth_smallest(x, m, k, iters=40):
+def _kth_smallest(x, m, k, iters=28):
     """Per-row k-th smallest (0-based) of non-negative ``x (H, n)`` over mask ``m (H, n)``.
 
     Bisection on the value (no sort: XLA's CPU sort of (H, n) rows costs ~100x more);
-    exact to ``max(x) · 2**-iters``.
+    exact to ``max(x) · 2**-iters`` (28: ~4e-9 of the largest residual, far below any
+    score difference that matters; each iteration is a full (H, n) pass).
     """
     lo = jnp.zeros(x.shape[0], x.dtype)
     hi = jnp.max(jnp.where(m, x, 0.0), axis=1) * (1.0 + 1e-12) + 1e-300
@@ -196,9 +203,11 @@ def _kth_smallest(x, m, k, iters=40):
     return jax.lax.fori_loop(0, iters, body, (lo, hi))[1]
 
 
-def _gauss_newton_step(q, wt, c, r):
-    """One weighted Gauss-Newton step on the orthogonal residuals ``|q - c| - r``."""
-    res, d, dist = _residuals(q, c, r)
+def _gauss_newton_step(q, wt, c, r, res, d, dist):
+    """One weighted Gauss-Newton step on the orthogonal residuals ``|q - c| - r``.
+
+    ``res, d, dist`` are :func:`_residuals` ``(q, c, r)``, already computed by the caller.
+    """
     u = jnp.where(dist[:, None] > 0, d / dist[:, None], 0.0)
     jac = jnp.concatenate([-u, -jnp.ones_like(dist[:, None])], axis=1)  # (N, 4)
     h = jac.T @ (wt[:, None] * jac)
@@ -210,7 +219,7 @@ def _gauss_newton_step(q, wt, c, r):
 
 
 def _robust_q(q, w, key, threshold, n_hypotheses, rounds, quantile, n_score=1024,
-              k_sigma=3.0, welsch=1.0):
+              k_sigma=3.0, k_weight=4.0, far=(2.5, 4.5), n_rings=8):
     valid = w > 0
     # the (j+1)-th valid point of uniform draws j in [0, n_valid): no sort over N needed
     cv = jnp.cumsum(valid)
@@ -250,23 +259,55 @@ def _robust_q(q, w, key, threshold, n_hypotheses, rounds, quantile, n_score=1024
     good = jnp.isfinite(rh) & jnp.all(jnp.isfinite(ch))
     c1, r1 = jnp.where(good, ch, c0), jnp.where(good, rh, r0)
 
+    ring = _cap_rings(q, valid, c1, r1, k_sigma * sigma0, n_rings)
+    lo, hi = far
+    phi_k = 2.0 * statistics.NormalDist().cdf(k_weight) - 1.0  # N(0,1) mass in |z| <= k_weight
+
     def round_(carry, _):
         c, r, sigma = carry
-        res = _residuals(q, c, r)[0]
-        band = valid & (jnp.abs(res) <= k_sigma * sigma)
+        res, d, dist = _residuals(q, c, r)
         if threshold is None:
-            sigma = _one_sided_scale(res, band, k_sigma, sigma)
-        # Welsch weights: smooth down-weighting inside the band (see module docstring)
-        t = jnp.exp(-0.5 * (res / (welsch * sigma)) ** 2)
-        wt = jnp.where(valid & (jnp.abs(res) <= k_sigma * sigma), w * t, 0.0)
+            sigma = _one_sided_scale(res, valid & (jnp.abs(res) <= k_sigma * sigma), k_sigma,
+                                     sigma)
+        z = res / sigma
+        # one-sided background level per ring, per unit z and per inlier: counts at
+        # lo < -z <= hi (inside the wall) minus the mirrored Gaussian tail at lo < z <= hi
+        az = jnp.abs(z)
+        far_pt = jnp.where(valid & (az > lo) & (az <= hi), jnp.where(z < 0, 1.0, -1.0), 0.0)
+        pos_pt = jnp.where(valid & (z > 0) & (z <= k_weight), 1.0, 0.0)
+        n_far = jnp.zeros(n_rings, q.dtype).at[ring].add(w * far_pt)
+        n_inl = 2.0 / phi_k * jnp.zeros(n_rings, q.dtype).at[ring].add(w * pos_pt)
+        lam = (float(np.sqrt(2.0 * np.pi)) / (hi - lo)) * jnp.maximum(n_far, 0.0) / jnp.maximum(
+            n_inl, 1e-300)
+        # inlier posterior of N(0, 1) against the background lam · Φ(-z) (logistic Φ)
+        g = jnp.exp(-0.5 * z * z)
+        t = g / (g + lam[ring] * jax.nn.sigmoid(-1.702 * z))
+        wt = jnp.where(valid & (az <= k_weight), w * t, 0.0)
         ok = jnp.sum(wt > 0) >= 4
-        c2, r2 = _gauss_newton_step(q, jnp.where(ok, wt, w), c, r)
+        c2, r2 = _gauss_newton_step(q, jnp.where(ok, wt, w), c, r, res, d, dist)
         return (c2, r2, sigma), None
 
     (c, r, sigma), _ = jax.lax.scan(round_, (c1, r1, sigma0), None, length=rounds)
     res = _residuals(q, c, r)[0]
     inl = valid & (jnp.abs(res) <= k_sigma * sigma)
     return c, r, jnp.where(jnp.sum(inl) >= 4, inl, valid)
+
+
+def _cap_rings(q, valid, c, r, band, n_rings):
+    """Ring index (0..n_rings-1) of each point: equal-width bins of ``cos`` of its angle to
+    the axis of the points within ``band`` of the sphere ``(c, r)`` (equal-area rings on a
+    cap). Background levels are estimated per ring, so they may vary from rim to centre."""
+    res, d, dist = _residuals(q, c, r)
+    near = valid & (jnp.abs(res) <= band)
+    u = d / dist[:, None]
+    axis = jnp.sum(jnp.where(near[:, None], u, 0.0), axis=0)
+    axis = axis / jnp.maximum(jnp.linalg.norm(axis), 1e-300)
+    cu = u @ axis
+    lo = jnp.min(jnp.where(near, cu, jnp.inf))
+    hi = jnp.max(jnp.where(near, cu, -jnp.inf))
+    span = jnp.where(jnp.isfinite(hi - lo) & (hi > lo), hi - lo, 1.0)
+    ring = jnp.floor((cu - jnp.where(jnp.isfinite(lo), lo, 0.0)) * (n_rings / span))
+    return jnp.clip(jnp.where(jnp.isfinite(ring), ring, 0), 0, n_rings - 1).astype(jnp.int32)
 
 
 def _one_sided_scale(res, band, k, sigma_prev):

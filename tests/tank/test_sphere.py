@@ -150,11 +150,46 @@ def test_small_cap_bias_table():
     assert med["robust"][1] <= 0.020
 
 
-# The issue's target (<= 10 mm radius, <= 20 mm centre). Measured 8.9 / 10.4 mm on these 20
+# The issue's target (<= 10 mm radius, <= 20 mm centre). Measured 8.7 / 9.1 mm on these 20
 # seeds; benchmarks/tank_bench.py reports the median over 100 seeds. The outliers here are
-# uniform in the cap's segment, so a third of them fall inside the 3-sigma band, all on one
-# side: the one-sided scale and Welsch weights of "robust" are what keep the bias down.
+# uniform in the cap's segment, so a third of them fall inside the weighting band, all on one
+# side: the one-sided scale and the one-sided background model of "robust" keep the bias down.
 ROBUST_CAP_DR = 0.010
+
+
+def _one_sided_cap(seed, n=4000, n_out=800, sigma=0.005, cos_cap=0.8, depth=0.1):
+    """Unit-sphere cap + background only INSIDE the wall, uniform in depth (20 sigma), denser
+    towards the cap's centre (so it flattens the cap: the radius bias a fit must undo)."""
+    rng = np.random.default_rng(seed)
+
+    def on_wall(k):
+        cphi = rng.uniform(cos_cap, 1.0, k)
+        sphi = np.sqrt(1.0 - cphi**2)
+        a = rng.uniform(0.0, 2.0 * np.pi, k)
+        return np.stack([sphi * np.cos(a), sphi * np.sin(a), -cphi], 1), cphi
+
+    u, _ = on_wall(n)
+    inl = u + rng.normal(0.0, sigma, (n, 3))
+    uo, cphi = on_wall(4 * n_out)
+    uo = uo[rng.uniform(0.0, 1.0, 4 * n_out) < (cphi - cos_cap) / (1.0 - cos_cap)][:n_out]
+    out = uo * (1.0 - rng.uniform(0.0, depth, n_out))[:, None]
+    return inl, np.concatenate([inl, out])
+
+
+def test_robust_unbiased_against_oracle_on_one_sided_background():
+    """robust on inliers + 17 % one-sided background vs geometric on the inliers alone.
+
+    Measured mean difference 0.16 mm (sd 0.58 mm per seed) over these 8 seeds; the previous
+    Welsch weighting gave 1.16 mm and plain geometric on all points 62 mm.
+    """
+    diff = []
+    for seed in range(8):
+        inl, allp = _one_sided_cap(seed)
+        oracle = fit_sphere(inl, method="geometric")
+        f = fit_sphere(allp, method="robust", key=jax.random.key(seed))
+        diff.append(float(f.radius) - float(oracle.radius))
+        assert np.linalg.norm(np.asarray(f.center) - np.asarray(oracle.center)) < 5e-3
+    assert abs(np.mean(diff)) <= 0.5e-3
 
 
 # ------------------------------------------------------------------ NIST TLS scans
