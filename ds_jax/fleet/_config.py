@@ -138,6 +138,12 @@ class FleetConfig(NamedTuple):
             turns to the leader's yaw instead of towards the slot (Alg.1's bearing
             atan2(0, 0) is meaningless there). 0.05 m = end of the worker δe A1 plateau,
             where vx is ~0. 0 gives the thesis's literal behaviour.
+        worker_heading_gate: () 1. Weight g of the worker's heading gate (ours): its vx
+            is multiplied by ``(1 - g) + g·max(cos δa, 0)``, so a worker whose slot is to its
+            side turns before it drives, as the leader's position rules do (Fig.4A: "the
+            drone must first correct its orientation angle"). 0 (default) is the thesis's
+            literal single-input worker (§III-B), which drives forward at the speed of δe
+            whatever the bearing and overshoots when its slot moves sideways.
         max_vxy: () m/s. Final clip of the horizontal command norm. 2.0 m/s: never binds
             for the default settings (vx ≤ 1, |vy| ≤ 1, slide ≤ 1 m/s; override mode).
         max_vz: () m/s. Final clip of |vz|. 4.0 m/s = the worker vz universe (§III-B).
@@ -159,6 +165,7 @@ class FleetConfig(NamedTuple):
     delta_roll_deg: jax.Array  # () deg
     tilt_weight: jax.Array  # () 1
     worker_align_radius: jax.Array  # () m
+    worker_heading_gate: jax.Array  # () 1
     max_vxy: jax.Array  # () m/s
     max_vz: jax.Array  # () m/s
     max_wz: jax.Array  # () rad/s
@@ -198,6 +205,7 @@ def default_config(dtype=None) -> FleetConfig:
         delta_roll_deg=a(0.0),
         tilt_weight=a(0.0),
         worker_align_radius=a(0.05),
+        worker_heading_gate=a(0.0),
         max_vxy=a(2.0),
         max_vz=a(4.0),
         max_wz=a(4.0),
@@ -408,7 +416,8 @@ def check_config(cfg) -> FleetConfig:
         if name in ("switch_distance", "body_radius", "obstacle_radius", "safe_distance",
                     "safe_lateral_min", "worker_align_radius") and not np.all(arr >= 0):
             raise ValueError(f"cfg.{name}: expected >= 0, got {arr}")
-        if name in ("avoid_yaw_weight", "sp_override", "tilt_weight") and not np.all(
+        if name in ("avoid_yaw_weight", "sp_override", "tilt_weight",
+                    "worker_heading_gate") and not np.all(
                 (arr >= 0) & (arr <= 1)):
             raise ValueError(f"cfg.{name}: expected a weight in [0, 1], got {arr}")
     return cfg

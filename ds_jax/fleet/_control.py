@@ -287,6 +287,8 @@ def _worker_command(params, cfg, worker, slot, slot_yaw, inference):
     da = jnp.where(align, wrap_deg(jnp.rad2deg(slot_yaw - yaw)),
                    delta_a(worker.pos, yaw, slot))
     vx = _fis(params, "worker_vx", inference, de[None])[0]
+    gate = jnp.maximum(jnp.cos(jnp.deg2rad(da)), 0.0)
+    vx = vx * ((1.0 - cfg.worker_heading_gate) + cfg.worker_heading_gate * gate)
     vz = _fis(params, "worker_vz", inference, dz[None])[0]
     wz = _fis(params, "worker_wz", inference, da[None])[0]
     cmd = jnp.stack([vx, jnp.zeros_like(vx), vz, wz])

@@ -181,13 +181,16 @@ def deviation_angles(params: FleetParams, cfg: FleetConfig, leader: DroneObs, ob
 
 
 def _formation_slots(params, cfg, leader, obstacle, valid, obstacles, mask, inference,
-                     order):
+                     order, prev=None, max_step=None):
     dyaw, dpitch = deviation_angles(params, cfg, leader, obstacle, valid, inference=inference)
     safe = safe_mode(cfg, leader, obstacles, mask)
     vd = jnp.where(safe, cfg.vd_safe, cfg.vd_cruiser)
     roll, pitch, yaw = leader.rpy[0], leader.rpy[1], leader.rpy[2]
     dyaw = jnp.where(safe, 0.0, dyaw)
     dpitch = jnp.where(safe, 0.0, dpitch)
+    if prev is not None:  # closed loop: the deviation angles move at most max_step a call
+        dyaw = prev[0] + jnp.clip(dyaw - prev[0], -max_step, max_step)
+        dpitch = prev[1] + jnp.clip(dpitch - prev[1], -max_step, max_step)
     droll = jnp.where(safe, cfg.delta_roll_deg, 0.0)
     wx = cfg.tilt_weight * roll + jnp.deg2rad(droll)  # eq.5: δroll + Lw.x
     wz = yaw + jnp.deg2rad(dyaw)  # eq.6: δyaw + Lw.z
@@ -210,7 +213,8 @@ def formation_slots_core(params: FleetParams, cfg: FleetConfig, leader: DroneObs
 
 
 def _fleet_commands(params, cfg, fleet, goal, obstacles, mask, inference, switch, order,
-                    n_face, formation_obstacle=None, formation_valid=None):
+                    n_face, formation_obstacle=None, formation_valid=None,
+                    deviation_prev=None, deviation_max_step=None):
     n = fleet.pos.shape[0]
     leader = jax.tree.map(lambda x: x[0], fleet)
     workers = jax.tree.map(lambda x: x[1:], fleet)
@@ -223,7 +227,8 @@ def _fleet_commands(params, cfg, fleet, goal, obstacles, mask, inference, switch
     f_obstacle = obstacle if formation_obstacle is None else formation_obstacle
     f_valid = valid if formation_valid is None else formation_valid
     slots, finfo = _formation_slots(params, cfg, leader, f_obstacle, f_valid, obstacles,
-                                    mask, inference, order)
+                                    mask, inference, order, deviation_prev,
+                                    deviation_max_step)
     # 3. workers (§III-B): three single-input FIS towards the slots
     wcmd, winfo = jax.vmap(_worker_command, in_axes=(None, None, 0, 0, None, None))(
         params, cfg, workers, slots, leader.rpy[2], inference)
@@ -246,16 +251,23 @@ def _fleet_commands(params, cfg, fleet, goal, obstacles, mask, inference, switch
 
 @functools.partial(jax.jit, static_argnames=("inference", "switch", "order", "n_face"))
 def fleet_commands_core(params: FleetParams, cfg: FleetConfig, fleet: DroneObs, goal,
-                        obstacles, mask, formation_obstacle=None, formation_valid=None, *,
+                        obstacles, mask, formation_obstacle=None, formation_valid=None,
+                        deviation_prev=None, deviation_max_step=None, *,
                         inference="product", switch="hard", order="thesis", n_face=8):
     """Jitted :func:`fleet_commands` without input checks (vmap it over fleets).
 
     ``formation_obstacle (3,)`` world m / ``formation_valid ()`` bool (both or neither):
     the obstacle point given to the formation's deviation FIS instead of the leader's
     nearest cloud point (the closed loop passes its obstacle memory,
-    ``ds_jax.fleet._sim``); the leader's own control always uses the nearest point."""
+    ``ds_jax.fleet._sim``); the leader's own control always uses the nearest point.
+    ``deviation_prev (2,)`` deg / ``deviation_max_step ()`` deg (both or neither): the
+    (δyaw, δpitch) applied in the previous call; the new ones move at most
+    ``deviation_max_step`` from them (the closed loop's rate limit,
+    ``FlightConfig.deviation_rate_dps``). ``info.formation.dyaw/dpitch`` are the applied
+    angles."""
     return _fleet_commands(params, cfg, fleet, goal, obstacles, mask, inference, switch,
-                           order, n_face, formation_obstacle, formation_valid)
+                           order, n_face, formation_obstacle, formation_valid,
+                           deviation_prev, deviation_max_step)
 
 
 # ---------------------------------------------------------------------------- public

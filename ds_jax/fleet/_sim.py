@@ -212,6 +212,13 @@ class FlightConfig(NamedTuple):
         memory_s: () s, obstacle memory of the formation's deviation FIS (module
             docstring; ours). 0 (default) = the thesis's literal loop (the deviation FIS
             sees only the nearest point of the current scan); ``study.TUNED`` uses 30 s.
+        deviation_rate_dps: () deg/s, largest rate of change of the deviation angles
+            (δyaw, δpitch) applied to the formation (ours). inf (default) = the thesis's
+            literal loop, where the deviation FIS's output is applied at once: when the
+            nearest obstacle jumps (a new object enters the view, the memory expires, safe
+            mode starts) the slots jump along a circle of 1.5-2.1 m radius and a worker
+            flying straight to its new slot cuts the chord, shortening its distance to the
+            leader. A finite rate moves the slots along the circle instead.
     """
 
     hold_s: jax.Array  # () s
@@ -219,12 +226,14 @@ class FlightConfig(NamedTuple):
     goal_tolerance: jax.Array  # () m
     start_jitter: jax.Array  # () m
     memory_s: jax.Array  # () s
+    deviation_rate_dps: jax.Array  # () deg/s
 
 
 def default_flight_config(dtype=None) -> FlightConfig:
     """The default :class:`FlightConfig` (values and reasons in its docstring)."""
     dtype = dtype or float_dtype()
-    return FlightConfig(*(jnp.asarray(v, dtype) for v in (12.0, 8.0, 1.5, 0.0, 0.0)))
+    return FlightConfig(*(jnp.asarray(v, dtype) for v in (12.0, 8.0, 1.5, 0.0, 0.0,
+                                                                jnp.inf)))
 
 
 class FlightLog(NamedTuple):
@@ -311,6 +320,7 @@ class _Carry(NamedTuple):
     excluded_time: jax.Array  # () s
     mem_point: jax.Array  # (3,) m, world: the deviation FIS's remembered obstacle point
     mem_left: jax.Array  # () s left on the obstacle memory
+    dev_angles: jax.Array  # (2,) deg, (δyaw, δpitch) applied in the previous period
 
 
 def formation_values(cfg: FleetConfig):
@@ -441,7 +451,8 @@ def _build_core(setup: FlightSetup, step):
                                                                  0.0))
         cmd, info = fleet_commands_core(
             params, _latched_cfg(cfg, latched), drones, course.goal, pts, mask,
-            f_point, f_valid, inference=setup.inference, switch=setup.switch,
+            f_point, f_valid, carry.dev_angles, fcfg.deviation_rate_dps * period,
+            inference=setup.inference, switch=setup.switch,
             order=setup.order, n_face=setup.n_face)
         new = step.core(s, cmd, course.obstacles, low)
         ok = ~new.diverged
@@ -471,7 +482,8 @@ def _build_core(setup: FlightSetup, step):
             first_avoid=jnp.where((info.leader.switch > 0.5) & ~jnp.isfinite(carry.first_avoid),
                                   s.time, carry.first_avoid),
             excluded_time=carry.excluded_time + period * transition,
-            mem_point=f_point, mem_left=mem_left)
+            mem_point=f_point, mem_left=mem_left,
+            dev_angles=jnp.stack([info.formation.dyaw, info.formation.dpitch]))
         out = (info.leader.switch, detected, transition, dev, new.hit_drone,
                new.hit_obstacle, new.hit_floor, new.clearance_drone, new.clearance_obstacle,
                info.self_preservation.active)
@@ -490,7 +502,7 @@ def _build_core(setup: FlightSetup, step):
                        jnp.zeros((), bool), fz, fz, i0, i0, i0, jnp.zeros((w,), dtype),
                        jnp.zeros((w,), dtype), jnp.zeros((), bool),
                        jnp.asarray(jnp.inf, dtype), big, big, z, z,
-                       jnp.asarray(jnp.inf, dtype), z, s0.pos[0], z)
+                       jnp.asarray(jnp.inf, dtype), z, s0.pos[0], z, jnp.zeros((2,), dtype))
 
         def sample(carry, _):
             def inner(c, _):
@@ -599,6 +611,11 @@ def check_flight_config(fcfg) -> FlightConfig:
         if isinstance(v, jax.core.Tracer):
             continue
         x = float(v)
+        if name == "deviation_rate_dps":
+            if np.isnan(x) or x <= 0:
+                raise ValueError(f"fcfg.{name}: expected a value > 0 (deg/s; inf = no "
+                                 f"limit), got {x}")
+            continue
         if not np.isfinite(x) or x < 0 or (name == "goal_tolerance" and x <= 0):
             raise ValueError(f"fcfg.{name}: expected a finite value "
                              f"{'> 0' if name == 'goal_tolerance' else '>= 0'}, got {x}")

@@ -4,10 +4,11 @@ flights), summarised as collision rates and formation errors (heatmaps).
 
 Swept quantities (:data:`AXES`; any number of them, their Cartesian product is the grid):
 
-- ``switch_distance``, ``cube_half``, ``escape_speed``, ``safe_distance`` — fields of
-  :class:`~ds_jax.fleet.FleetConfig` (metres, m/s);
-- ``hold_s``, ``memory_s`` — the safe-mode hold and the deviation FIS's obstacle memory
-  of :class:`~ds_jax.fleet._sim.FlightConfig` (s);
+- ``switch_distance``, ``cube_half``, ``escape_speed``, ``safe_distance``,
+  ``worker_heading_gate`` — fields of :class:`~ds_jax.fleet.FleetConfig` (metres, m/s, 1);
+- ``hold_s``, ``memory_s``, ``deviation_rate_dps`` — the safe-mode hold, the deviation
+  FIS's obstacle memory (s) and the rate limit of the applied deviation angles (deg/s;
+  may be inf) of :class:`~ds_jax.fleet._sim.FlightConfig`;
 - ``mf:<field>.<in|out><i>`` — an **MF scaling**: every membership-function vertex and the
   range of input (``in``) or output (``out``) variable ``i`` of engine ``<field>`` (a
   :class:`~ds_jax.fleet.FleetParams` field) multiplied by the value (heights untouched;
@@ -32,8 +33,9 @@ import numpy as np
 from ..fuzzy import KINDS
 from ._config import ENGINES, FleetConfig, FleetParams, _engines, float_dtype
 
-CONFIG_AXES = ("switch_distance", "cube_half", "escape_speed", "safe_distance")
-FLIGHT_AXES = ("hold_s", "memory_s")
+CONFIG_AXES = ("switch_distance", "cube_half", "escape_speed", "safe_distance",
+               "worker_heading_gate")
+FLIGHT_AXES = ("hold_s", "memory_s", "deviation_rate_dps")
 AXES = CONFIG_AXES + FLIGHT_AXES + ("mf:<field>.<in|out><i>",)
 _MF = re.compile(r"^mf:([a-z_]+)\.(in|out)(\d+)$")
 
@@ -110,15 +112,17 @@ def check_axes(axes: dict) -> dict:
         if name not in CONFIG_AXES + FLIGHT_AXES:
             parse_mf(name)
         v = np.asarray(vals, float).reshape(-1)
-        if v.size == 0 or not np.all(np.isfinite(v)):
+        if v.size == 0 or not np.all(np.isfinite(v) | (name == "deviation_rate_dps")):
             raise ValueError(f"axes[{name!r}]: expected a non-empty list of finite numbers")
         if name.startswith("mf:") and not np.all(v > 0):
             raise ValueError(f"axes[{name!r}]: MF scale factors must be > 0, got {v}")
-        if name in ("cube_half", "escape_speed") and not np.all(v > 0):
+        if name in ("cube_half", "escape_speed", "deviation_rate_dps") and not np.all(v > 0):
             raise ValueError(f"axes[{name!r}]: expected values > 0, got {v}")
         if name in ("switch_distance", "safe_distance", "hold_s", "memory_s") and not np.all(
                 v >= 0):
             raise ValueError(f"axes[{name!r}]: expected values >= 0, got {v}")
+        if name == "worker_heading_gate" and not np.all((v >= 0) & (v <= 1)):
+            raise ValueError(f"axes[{name!r}]: expected weights in [0, 1], got {v}")
         out[name] = v
     return out
 

@@ -62,14 +62,24 @@ THESIS = {"max_deviation_m": 0.20, "collisions": 0}
 #: * ``switch_distance`` 1.5 m, ``mf:obstacle_avoidance.out0``/``out1`` 0.5 — the leader
 #:   hands over to the avoider closer to the obstacle and sidesteps/climbs at ≤ 0.47 m/s
 #:   instead of 0.93 m/s (the workers follow lateral moves only by turning).
-#: * ``mf:leader_position.out2`` 0.15 — the leader's position-control vz sets (Table 2)
-#:   × 0.15: after climbing over an obstacle the leader sinks back slowly, so the back line
+#: * ``mf:leader_position.out2`` 0.08 — the leader's position-control vz sets (Table 2)
+#:   × 0.08: after climbing over an obstacle the leader sinks back slowly, so the back line
 #:   1.5 m behind it is not pulled down onto the obstacle it is still passing (MJX: 7
-#:   contact events with × 0.3, 3 with × 0.15).
+#:   contact events with × 0.3, 3 with × 0.15; kinematic, with the two settings below: 2
+#:   with × 0.15, 1 with × 0.1, 0 with × 0.08, the workers grazing the gate's tops).
+#: * ``worker_heading_gate`` 1 — a worker turns before it drives (its vx × max(cos δa, 0);
+#:   ``FleetConfig``): the thesis's single-input worker drives at the speed of δe whatever
+#:   the bearing, so when its slot moves sideways it overshoots forwards. Kinematic, 44 × 36
+#:   sensor: max deviation 0.79 -> 0.41 m alone.
+#: * ``deviation_rate_dps`` 6 °/s — the deviation angles move at most 6 °/s
+#:   (``FlightConfig``), so the slots swing along their circle round the leader instead of
+#:   jumping when the nearest obstacle changes (0.41 -> 0.17 m kinematic with the gate; MJX
+#:   full sensor 1.17 -> 0.23 m with all three changes; 4-8 °/s gave 0.23-0.31 m).
 #: * ``cube_half`` 0.6 m, ``escape_speed`` 0.5 m/s — a smaller security cube and a gentler
 #:   slide: with the workers close to the leader's track the design's cube (0.75 m) fired
 #:   on the neighbours and the 1 m/s slide itself threw the workers out of formation.
-TUNED = {"mf:leader_position.out0": 0.37, "mf:leader_position.out2": 0.15,
+TUNED = {"mf:leader_position.out0": 0.37, "mf:leader_position.out2": 0.08,
+         "worker_heading_gate": 1.0, "deviation_rate_dps": 6.0,
          "mf:worker_vx.in0": 0.6, "mf:worker_wz.in0": 0.6, "mf:deviation.out0": 0.3,
          "mf:deviation.out1": 0.3, "mf:deviation.in0": 1.5, "switch_distance": 1.5,
          "mf:obstacle_avoidance.out0": 0.5, "mf:obstacle_avoidance.out1": 0.5,

@@ -401,3 +401,17 @@ def test_bad_input_raises():
         fleet.worker_command(P, C, me, jnp.array([np.nan, 0, 0]))
     with pytest.raises(TypeError, match="DroneObs"):
         fleet.worker_command(P, C, (me.pos, me.rpy, me.vel), goal)
+
+
+@pytest.mark.parametrize("bearing_deg", [0.0, 60.0, 90.0, 135.0])
+def test_worker_heading_gate(bearing_deg):
+    # slot 0.5 m away at bearing b (δe in A4, δz 0): with gate g the FIS's vx is scaled by
+    # (1 - g) + g·max(cos b, 0); vz and ωz are the ungated ones
+    b = D(bearing_deg)
+    slot = jnp.asarray([0.5 * math.cos(b), 0.5 * math.sin(b), 0.0])
+    free, _ = WORKER(P, C, obs(), slot, 0.0)
+    assert float(free[0]) == pytest.approx(VX_A4, abs=1e-12)
+    for g in (1.0, 0.5):
+        cmd, _ = WORKER(P, C._replace(worker_heading_gate=F(g)), obs(), slot, 0.0)
+        scale = (1.0 - g) + g * max(math.cos(b), 0.0)
+        np.testing.assert_allclose(cmd, [VX_A4 * scale, 0.0, free[2], free[3]], atol=1e-12)

@@ -288,3 +288,22 @@ def test_bad_input_raises():
     slots_, _ = fleet.formation_slots(P, C, obs(), np.array([[np.nan] * 3, [1.0, 0, 0]]),
                                       np.array([False, True]))
     assert np.all(np.isfinite(slots_))
+
+
+def test_deviation_rate_limit():
+    """``deviation_prev``/``deviation_max_step``: the applied (δyaw, δpitch) move at most
+    max_step from the previous ones towards the FIS's; the slots stay on the circle."""
+    ob, m = obstacles()
+    goal = F([20.0, 0.0, 2.0])
+    point = F([-0.8, -1.2, 2.0])  # the same point as test_formation_obstacle_override
+    _, free = FLEET(P, C, in_formation(), goal, ob, m, point, jnp.asarray(True))
+    target = np.array([float(free.formation.dyaw), float(free.formation.dpitch)])
+    for prev, step in (((0.0, 0.0), 5.0), ((-3.0, 1.0), 2.5), ((0.0, 0.0), 1e6)):
+        _, info = FLEET(P, C, in_formation(), goal, ob, m, point, jnp.asarray(True),
+                        F(prev), F(step))
+        want = np.asarray(prev) + np.clip(target - np.asarray(prev), -step, step)
+        got = np.array([float(info.formation.dyaw), float(info.formation.dpitch)])
+        np.testing.assert_allclose(got, want, atol=1e-9)
+        d = np.linalg.norm(np.asarray(info.formation.slots) - np.array([0.0, 0.0, 2.0]),
+                           axis=1)
+        np.testing.assert_allclose(d, np.linalg.norm(VD, axis=1), atol=1e-12)

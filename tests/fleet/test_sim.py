@@ -244,6 +244,9 @@ def test_bad_input(fly):
         make_flight(SETUP._replace(log_every_s=0.07))
     with pytest.raises(ValueError, match="hold_s"):
         fly(key, P, C, c, F._replace(hold_s=jnp.asarray(-1.0)))
+    for bad in (0.0, np.nan):  # inf is allowed (no limit, the default)
+        with pytest.raises(ValueError, match="deviation_rate_dps"):
+            fly(key, P, C, c, F._replace(deviation_rate_dps=jnp.asarray(bad)))
     with pytest.raises(ValueError, match="goal"):
         fly(key, P, C, Course(c.start, jnp.asarray([np.nan, 0, 2.0]), c.obstacles))
     with pytest.raises((TypeError, ValueError), match="key"):

@@ -120,3 +120,8 @@ def test_bad_axes():
         check_axes({})
     with pytest.raises(ValueError, match="finite"):
         check_axes({"switch_distance": [np.nan]})
+    assert np.isinf(check_axes({"deviation_rate_dps": [6.0, np.inf]})["deviation_rate_dps"][1])
+    with pytest.raises(ValueError, match="> 0"):
+        check_axes({"deviation_rate_dps": [0.0]})
+    with pytest.raises(ValueError, match=r"\[0, 1\]"):
+        check_axes({"worker_heading_gate": [1.5]})
