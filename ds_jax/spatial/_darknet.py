@@ -126,6 +126,79 @@ def net_size(sections) -> tuple[int, int, int]:
     return int(net.get("channels", 3)), int(net.get("height", 416)), int(net.get("width", 416))
 
 
+# ---------------------------------------------------------------- the YOLOv3 architectures
+
+YOLOV3_ANCHORS = "10,13, 16,30, 33,23, 30,61, 62,45, 59,119, 116,90, 156,198, 373,326"
+TINY_ANCHORS = "10,14, 23,27, 37,58, 81,82, 135,169, 344,319"
+
+
+def yolov3_cfg(tiny: bool = False, classes: int = 80, size: int = 416) -> str:
+    """Darknet cfg text (inference sections only) of YOLOv3 or YOLOv3-tiny.
+
+    From the published architectures (Redmon & Farhadi 2018, "YOLOv3: An Incremental
+    Improvement", Table 1 and §2.3): YOLOv3 is Darknet-53 (a 3×3 stem, then five stride-2
+    stages with 1, 2, 8, 8, 4 residual pairs 1×1 → 3×3) and three detection heads at
+    strides 32, 16, 8 joined by 2× upsampling and concatenation with layers 61 and 36:
+    107 layers, ``[yolo]`` at 82, 94, 106. YOLOv3-tiny is seven 3×3 convolutions with
+    max-pooling and two heads (strides 32 and 16). Anchors are darknet's COCO anchors.
+    With :func:`darknet_to_onnx` (``random_seed``) it gives networks of the exact cost of
+    the thesis's detectors (ch.6 §III-B) when their weights are not at hand.
+    """
+    if not isinstance(classes, (int, np.integer)) or classes < 1:
+        raise ValueError(f"classes: expected an int >= 1, got {classes!r}")
+    if not isinstance(size, (int, np.integer)) or size < 32 or size % 32:
+        raise ValueError(f"size: expected a multiple of 32 (>= 32), got {size!r}")
+    out = [f"[net]\nwidth={size}\nheight={size}\nchannels=3\n"]
+
+    def conv(filters, k, stride=1, linear=False):
+        bn = "" if linear else "batch_normalize=1\n"
+        act = "linear" if linear else "leaky"
+        out.append(f"[convolutional]\n{bn}filters={filters}\nsize={k}\nstride={stride}\n"
+                   f"pad=1\nactivation={act}\n")
+
+    def yolo(mask, anchors, num):
+        out.append(f"[yolo]\nmask={mask}\nanchors={anchors}\nclasses={classes}\n"
+                   f"num={num}\n")
+
+    det = 3 * (5 + classes)
+    if tiny:
+        for i, f in enumerate((16, 32, 64, 128, 256, 512)):
+            conv(f, 3)
+            out.append(f"[maxpool]\nsize=2\nstride={1 if i == 5 else 2}\n")
+        conv(1024, 3)
+        conv(256, 1)
+        conv(512, 3)
+        conv(det, 1, linear=True)
+        yolo("3,4,5", TINY_ANCHORS, 6)
+        out.append("[route]\nlayers=-4\n")
+        conv(128, 1)
+        out.append("[upsample]\nstride=2\n")
+        out.append("[route]\nlayers=-1,8\n")
+        conv(256, 3)
+        conv(det, 1, linear=True)
+        yolo("0,1,2", TINY_ANCHORS, 6)
+        return "\n".join(out)
+    conv(32, 3)
+    for f, n in ((64, 1), (128, 2), (256, 8), (512, 8), (1024, 4)):
+        conv(f, 3, 2)
+        for _ in range(n):
+            conv(f // 2, 1)
+            conv(f, 3)
+            out.append("[shortcut]\nfrom=-3\nactivation=linear\n")
+    for f, mask, skip in ((512, "6,7,8", 61), (256, "3,4,5", 36), (128, "0,1,2", None)):
+        for _ in range(3):
+            conv(f, 1)
+            conv(2 * f, 3)
+        conv(det, 1, linear=True)
+        yolo(mask, YOLOV3_ANCHORS, 9)
+        if skip is not None:
+            out.append("[route]\nlayers=-4\n")
+            conv(f // 2, 1)
+            out.append("[upsample]\nstride=2\n")
+            out.append(f"[route]\nlayers=-1,{skip}\n")
+    return "\n".join(out)
+
+
 # ------------------------------------------------------------------------- weights reading
 
 
@@ -156,7 +229,8 @@ class _Reader:
     def __init__(self, params, path):
         self.params, self.pos, self.path = params, 0, path
 
-    def take(self, n):
+    def take(self, n, role="", fan_in=1):
+        del role, fan_in
         if self.pos + n > self.params.size:
             raise ValueError(f"weights_path: {self.path} ends after {self.params.size} floats;"
                              f" the cfg needs more (at least {self.pos + n})")
@@ -165,8 +239,21 @@ class _Reader:
         return out
 
 
+class _RandomReader:
+    """Stands in for a weights file: He-normal kernels, zero biases and means, unit scales
+    and variances (activations stay O(1) through deep nets; for timing only)."""
+
+    def __init__(self, seed):
+        self.rng = np.random.default_rng(seed)
+
+    def take(self, n, role="", fan_in=1):
+        if role == "kernel":
+            return (self.rng.standard_normal(n) * np.sqrt(2.0 / fan_in)).astype(np.float32)
+        return np.full(n, 1.0 if role in ("gamma", "var") else 0.0, np.float32)
+
+
 def darknet_to_onnx(cfg_path, weights_path, out_path=None, *, input_name="images",
-                    dynamic_batch=False):
+                    dynamic_batch=False, random_seed=None):
     """Build an ONNX model (opset 13) from a darknet cfg and weights; optionally save it.
 
     Args:
@@ -175,6 +262,10 @@ def darknet_to_onnx(cfg_path, weights_path, out_path=None, *, input_name="images
       out_path: where to write the ``.onnx`` (``None``: only return the model).
       input_name: graph input name; input ``float32 [1, C, H, W]``, RGB in 0..1.
       dynamic_batch: make the batch dimension symbolic (``"batch"``) instead of 1.
+      random_seed: with ``weights_path=None``, random parameters from this seed instead
+        of a weights file (He-normal kernels, identity batch norm): a network of the cfg's
+        exact architecture and cost, for timing (e.g. YOLOv3, whose weights are not
+        shipped anywhere this package can reach). Its detections mean nothing.
 
     Returns:
       the ``onnx.ModelProto`` (checked with ``onnx.checker.check_model(full_check=True)``);
@@ -192,8 +283,15 @@ def darknet_to_onnx(cfg_path, weights_path, out_path=None, *, input_name="images
 
     sections = parse_cfg(cfg_path)
     c_in, h_in, w_in = net_size(sections)
-    _, params = read_weights(weights_path)
-    rd = _Reader(params, weights_path)
+    if weights_path is None:
+        if random_seed is None:
+            raise ValueError("weights_path: expected a darknet .weights path (or None with "
+                             "random_seed for random parameters)")
+        rd = _RandomReader(random_seed)
+    else:
+        if random_seed is not None:
+            raise ValueError("random_seed: only with weights_path=None")
+        rd = _Reader(read_weights(weights_path)[1], weights_path)
 
     nodes, inits, outputs = [], [], []
     names: list[str] = []  # output tensor of each layer
@@ -222,12 +320,13 @@ def darknet_to_onnx(cfg_path, weights_path, out_path=None, *, input_name="images
             if c % groups or n % groups:
                 raise ValueError(f"cfg: layer {i}: groups={groups} does not divide "
                                  f"channels {c} / filters {n}")
-            bias = rd.take(n).astype(np.float64)
+            bias = rd.take(n, "bias").astype(np.float64)
             if bn:
-                gamma = rd.take(n).astype(np.float64)
-                mean = rd.take(n).astype(np.float64)
-                var = rd.take(n).astype(np.float64)
-            kern = rd.take(n * (c // groups) * size * size).astype(np.float64)
+                gamma = rd.take(n, "gamma").astype(np.float64)
+                mean = rd.take(n, "mean").astype(np.float64)
+                var = rd.take(n, "var").astype(np.float64)
+            kern = rd.take(n * (c // groups) * size * size, "kernel",
+                           (c // groups) * size * size).astype(np.float64)
             kern = kern.reshape(n, c // groups, size, size)
             if bn:  # fold: γ (conv - μ) / (√σ² + eps) + β
                 s = gamma / (np.sqrt(var) + BN_EPS)
@@ -309,9 +408,9 @@ def darknet_to_onnx(cfg_path, weights_path, out_path=None, *, input_name="images
         shapes.append(shape)
         cur = name
 
-    if rd.pos != params.size:
-        raise ValueError(f"weights_path: {weights_path} holds {params.size} floats but the cfg "
-                         f"uses {rd.pos}; wrong cfg for these weights?")
+    if isinstance(rd, _Reader) and rd.pos != rd.params.size:
+        raise ValueError(f"weights_path: {weights_path} holds {rd.params.size} floats but the "
+                         f"cfg uses {rd.pos}; wrong cfg for these weights?")
     if not outputs:
         raise ValueError("cfg: no [yolo] layer, nothing to output")
 

@@ -527,6 +527,60 @@ def table2(events) -> dict:
     return out
 
 
+def detector_rates(folder, quick: bool):
+    """ch.6 §III-B detector rates: YOLOv3-tiny and YOLOv3 at 416 × 416 on this machine.
+
+    Both networks are built from their published architectures
+    (:func:`~ds_jax.spatial._darknet.yolov3_cfg`) with random parameters — the YOLOv3
+    weights are not shipped anywhere this package can reach, and the cost of a forward
+    pass does not depend on the weights' values — and timed as ``YoloDetector.raw``
+    (pre-processing of a 640 × 480 frame + onnxruntime), median of the repeats. Decoding
+    and NMS are left out: their cost depends on how many boxes pass, which random weights
+    would make meaningless (with the real YOLOv3-tiny weights the whole frame is timed in
+    ``benchmarks/spatial_bench.py``)."""
+    def compute():
+        import tempfile
+
+        from ._darknet import darknet_to_onnx, yolov3_cfg
+        from ._detector import YoloDetector
+
+        frame = np.random.default_rng(0).integers(0, 256, (480, 640, 3), np.uint8)
+        out = {"machine": _machine()}
+        with tempfile.TemporaryDirectory() as tmp:
+            for key, tiny, reps in (("tiny", True, 10 if quick else 30),
+                                    ("full", False, 3 if quick else 10)):
+                cfg_text = yolov3_cfg(tiny)
+                path = pathlib.Path(tmp) / f"{key}.onnx"
+                darknet_to_onnx(cfg_text, None, path, random_seed=0)
+                det = YoloDetector(path, cfg=cfg_text, providers=["CPUExecutionProvider"])
+                det.raw(frame)  # warm-up
+                ts = []
+                for _ in range(reps):
+                    t = time.perf_counter()
+                    det.raw(frame)
+                    ts.append(time.perf_counter() - t)
+                out[key] = {"median_s": float(np.median(ts)), "repeats": reps}
+                path.unlink()
+        return out
+    return _cached(folder, "detector_rates", {"part": "detector_rates", "quick": quick},
+                   compute)
+
+
+def _machine() -> str:
+    import os
+    import platform
+
+    name = platform.processor() or platform.machine()
+    try:
+        for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                name = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{name}, {len(os.sched_getaffinity(0))} usable cores"
+
+
 def spatial_study(outdir, quick: bool = False, progress: bool = True):
     """Runs the DeepSpatial study; returns ``(markdown, rows)`` (see the module docstring)."""
     outdir = pathlib.Path(outdir)
@@ -541,6 +595,7 @@ def spatial_study(outdir, quick: bool = False, progress: bool = True):
     plot_bars(summ, folder / "mot_bars.png")
     plot_top_view(off, folder / "office_top_view.png")
     t2 = table2(off["events"])
+    rates = detector_rates(folder, bool(quick))
     n = cfg["n_scenes"]
 
     md = [(f"Synthetic scenes: {n} × {cfg['duration_s']:.0f} s at {cfg['fps']:.0f} Hz, "
@@ -589,6 +644,11 @@ def spatial_study(outdir, quick: bool = False, progress: bool = True):
     lin, ang = mean_ci(odo["linear"]), mean_ci(odo["angular"])
     md.append(f"Visual odometry ({len(odo['linear'])} frame pairs): |Δv| {_fmt(lin, 3)} m/s, "
               f"|Δω| {_fmt(ang, 3)} rad/s.")
+    hz = {k: 1.0 / rates[k]["median_s"] for k in ("tiny", "full")}
+    md.append(f"Detector rates at 416 × 416 (pre-processing + onnxruntime, CPU provider, "
+              f"{rates['machine']}; published architectures, random weights — see "
+              f"`detector_rates`): YOLOv3-tiny {hz['tiny']:.1f} Hz, YOLOv3 {hz['full']:.2f} Hz "
+              f"(thesis, Jetson Nano with darknet: 10 Hz and 1.40 Hz).")
     md.append(f"\n_Study time {time.perf_counter() - t0:.0f} s._")
 
     ours, th = summ["kalman_on"], summ["syntax_on"]
@@ -628,4 +688,18 @@ def spatial_study(outdir, quick: bool = False, progress: bool = True):
                      f"{th2[0]}, {th2[1][0]:.3f} m",
                      f"{r['count']}, " + (f"{r['d_pred'][0]:.3f} m" if r["d_pred"] else "–"),
                      f"office circuit {off['duration_s']:.0f} s (thesis: 1 h)"))
+
+        def avg(v):
+            return f"{v[0]:.3f}" if v else "none"
+        rows.append((f"Table II at {h} s: d real / robot speed / object speed (avg)",
+                     f"{th2[2][0]:.3f} m / {th2[3][0]:.3f} / {th2[4][0]:.3f} m/s",
+                     (f"{avg(r['d_real'])} m / {avg(r['robot_speed'])} / "
+                      f"{avg(r['object_speed'])} m/s") if r["count"] else
+                     "no event at this horizon",
+                     "same events as the row above"))
+    for key, name, th in (("tiny", "YOLOv3-tiny", "10 Hz"), ("full", "YOLOv3", "1.40 Hz")):
+        rows.append((f"{name} rate (ch.6 §III-B)", th, f"{hz[key]:.2f} Hz",
+                     f"416 × 416, pre-processing + onnxruntime on {rates['machine']} "
+                     f"(thesis: Jetson Nano, darknet, whole frame); random weights, "
+                     f"timing only"))
     return "\n".join(md), rows

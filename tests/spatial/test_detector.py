@@ -558,3 +558,74 @@ def test_session_options(tmp_path):
         YoloDetector(p, layout="yolov5", resize="pil")
     with pytest.raises(TypeError, match="spinning"):
         YoloDetector(p, layout="yolov5", spinning="0")
+
+
+# ------------------------------------------------------- published architectures, random
+
+
+def _darknet_floats(model, sections):
+    """Floats a darknet weights file holds for ``sections``: the ONNX initializers (BN
+    folded: kernel + bias) plus 3 per filter of each batch-normalised convolution."""
+    init = sum(int(np.prod(t.dims)) for t in model.graph.initializer
+               if not t.name.endswith("_scales"))
+    bn = sum(int(o["filters"]) for k, o in sections[1:]
+             if k == "convolutional" and o.get("batch_normalize") == "1")
+    return init + 3 * bn
+
+
+def test_yolov3_architecture_matches_published_numbers():
+    # YOLOv3-416 (darknet): 107 layers, [yolo] at 82, 94, 106 on 13, 26, 52 grids;
+    # yolov3.weights is 248,007,048 bytes = 20-byte header + 62,001,757 float32
+    from ds_jax.spatial._darknet import yolov3_cfg
+
+    sections = parse_cfg(yolov3_cfg())
+    assert len(sections) - 1 == 107
+    assert [i for i, (k, _) in enumerate(sections[1:]) if k == "yolo"] == [82, 94, 106]
+    model = darknet_to_onnx(yolov3_cfg(), None, random_seed=0)
+    assert [o.name for o in model.graph.output] == ["l82", "l94", "l106"]
+    grids = [[d.dim_value for d in o.type.tensor_type.shape.dim] for o in model.graph.output]
+    assert grids == [[1, 255, 13, 13], [1, 255, 26, 26], [1, 255, 52, 52]]
+    assert _darknet_floats(model, sections) == 62_001_757
+
+
+def test_yolov3_tiny_cfg_and_random_weights(tmp_path):
+    from ds_jax.spatial._darknet import yolov3_cfg
+
+    text = yolov3_cfg(tiny=True)
+    sections = parse_cfg(text)
+    model = darknet_to_onnx(text, None, tmp_path / "tiny.onnx", random_seed=1)
+    assert _darknet_floats(model, sections) == 8_858_734  # yolov3-tiny.weights' floats
+    sess = ort.InferenceSession(str(tmp_path / "tiny.onnx"), providers=["CPUExecutionProvider"])
+    x = np.random.default_rng(0).uniform(0, 1, (1, 3, 416, 416)).astype(np.float32)
+    outs = sess.run(None, {"images": x})
+    assert [o.shape for o in outs] == [(1, 255, 13, 13), (1, 255, 26, 26)]
+    assert all(np.all(np.isfinite(o)) for o in outs)
+    # the same seed gives the same network; the detector runs it with the cfg's heads
+    again = darknet_to_onnx(text, None, random_seed=1)
+    assert [t.raw_data for t in again.graph.initializer] == \
+        [t.raw_data for t in model.graph.initializer]
+    det = YoloDetector(tmp_path / "tiny.onnx", cfg=text)
+    assert len(det.names) == 80
+    keys = ("filters", "size", "stride", "pad", "activation", "batch_normalize", "layers",
+            "mask", "classes", "num", "from")
+    shipped = data_path("models", "yolov3-tiny", "yolov3-tiny.cfg")
+    if not shipped.is_file():
+        pytest.skip(f"shipped cfg not found ({shipped}); the generated cfg was checked "
+                    "against the published float count only")
+
+    def norm(secs):
+        return [(k, {q: o[q].replace(" ", "") for q in keys if q in o}) for k, o in secs[1:]]
+    assert norm(sections) == norm(parse_cfg(shipped))
+
+
+def test_yolov3_cfg_and_random_seed_errors():
+    from ds_jax.spatial._darknet import yolov3_cfg
+
+    with pytest.raises(ValueError, match="size"):
+        yolov3_cfg(size=400)
+    with pytest.raises(ValueError, match="classes"):
+        yolov3_cfg(classes=0)
+    with pytest.raises(ValueError, match="weights_path"):
+        darknet_to_onnx(yolov3_cfg(tiny=True), None)
+    with pytest.raises(ValueError, match="random_seed"):
+        darknet_to_onnx(yolov3_cfg(tiny=True), "x.weights", random_seed=0)
