@@ -266,7 +266,7 @@ def _tiny_fleet(monkeypatch):
                        sensing="omniscient")
     monkeypatch.setattr(study, "thesis_setup", lambda quick: tiny)
     monkeypatch.setattr(study, "batch_setup",
-                        lambda quick, gpu: tiny._replace(log_positions=False))
+                        lambda quick, gpu, variant="design": tiny._replace(log_positions=False))
     orig = study.batch
     monkeypatch.setattr(study, "batch", lambda folder, quick, variant="design", progress=True:
                         orig(folder, quick, variant, False, n_courses=2, chunk=2))

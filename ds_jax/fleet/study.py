@@ -311,17 +311,23 @@ def _setup_dict(setup) -> dict:
     return d
 
 
-def batch_setup(quick: bool, gpu: bool):
+#: Batch horizons [s] per variant (full, quick): the design's leader cruises at 0.68 m/s, the
+#: tuned one at 0.25 m/s (30 m courses: ~45 s and ~125 s of flight plus the detours).
+HORIZONS = {"design": (90.0, 60.0), "tuned": (180.0, 170.0)}
+
+
+def batch_setup(quick: bool, gpu: bool, variant: str = "design"):
     from ._sensing import SR4000
     from ._sim import FlightSetup
 
+    horizon = HORIZONS[variant][1 if quick and not gpu else 0]
     if gpu:
-        return FlightSetup(mode="mjx", horizon_s=90.0, log_positions=False)
+        return FlightSetup(mode="mjx", horizon_s=horizon, log_positions=False)
     if quick:
-        return FlightSetup(mode="kinematic", horizon_s=60.0, n_face=2, sensing="sr4000",
+        return FlightSetup(mode="kinematic", horizon_s=horizon, n_face=2, sensing="sr4000",
                            sensor=SR4000._replace(n_h=44, n_v=36), n_points=16,
                            log_positions=False)
-    return FlightSetup(mode="kinematic", horizon_s=90.0, n_face=4,
+    return FlightSetup(mode="kinematic", horizon_s=horizon, n_face=4,
                        sensor=SR4000._replace(n_h=44, n_v=36), log_positions=False)
 
 
@@ -341,7 +347,7 @@ def batch(folder: pathlib.Path, quick: bool, variant: str = "design", progress=T
     from ._sim import cached_flight
 
     gpu = jax.default_backend() == "gpu"
-    setup = batch_setup(quick, gpu)
+    setup = batch_setup(quick, gpu, variant)
     b = n_courses or (16 if quick else 1024)
     chunk = chunk or (b if gpu else min(b, 16 if quick else 64))
     fly = cached_flight(setup)
@@ -468,8 +474,8 @@ def fleet_study(outdir, quick: bool = False, progress: bool = True):
                                 lambda v=variant: thesis_flight(folder, quick, v))
         if not (folder / f"fig14_paths_{variant}.png").exists():
             runs[variant] = thesis_flight(folder, quick, variant)
-    bt = batch(folder, quick, "design", progress)
-    summ = batch_summary(bt["records"])
+    bts = {v: batch(folder, quick, v, progress) for v in ("design", "tuned")}
+    summs = {v: batch_summary(bt["records"]) for v, bt in bts.items()}
 
     rows = []
     for variant, r in runs.items():
@@ -489,17 +495,21 @@ def fleet_study(outdir, quick: bool = False, progress: bool = True):
              "≤ 0.20", f"{m['max_distance_deviation_all_m']:.3f}",
              "every control period, transitions included"),
         ]
-    rows += [
-        (f"ch.4 batch: success rate, {summ['n']} random courses", "— (one course)",
-         _rate(summ["success"]), (f"reached goal, no collision, no divergence; "
-                                  f"{bt['physics']} physics on {bt['device']}")),
-        (f"ch.4 batch: flights with a collision, {summ['n']} random courses", "—",
-         _rate(summ["any_collision"]), (f"drone–drone {_rate(summ['drone_collision'])}, "
-                                        f"drone–obstacle "
-                                        f"{_rate(summ['obstacle_collision'])}")),
-    ]
+    for v, summ in summs.items():
+        bt, label = bts[v], "as designed" if v == "design" else "tuned"
+        rows += [
+            (f"ch.4 batch ({label}): success rate, {summ['n']} random courses",
+             "— (one course)", _rate(summ["success"]),
+             (f"reached goal, no collision, no divergence; {bt['physics']} physics on "
+              f"{bt['device']}, horizon {bt['setup']['horizon_s']:.0f} s")),
+            (f"ch.4 batch ({label}): flights with a collision, {summ['n']} random courses",
+             "—", _rate(summ["any_collision"]),
+             (f"drone–drone {_rate(summ['drone_collision'])}, drone–obstacle "
+              f"{_rate(summ['obstacle_collision'])}")),
+        ]
 
-    lines = ["| quantity | value | 95 % interval |", "|---|---|---|"]
+    lines = ["| quantity | as designed | 95 % interval | tuned | 95 % interval |",
+             "|---|---|---|---|---|"]
     for lab, key in (("success (goal, no collision, no divergence)", "success"),
                      ("reached the goal", "reached"),
                      ("≥ 1 collision", "any_collision"),
@@ -507,17 +517,23 @@ def fleet_study(outdir, quick: bool = False, progress: bool = True):
                      ("≥ 1 drone–obstacle collision", "obstacle_collision"),
                      ("max deviation ≤ 0.20 m", "within_020"),
                      ("diverged", "diverged")):
-        p, lo, hi = summ[key]
-        lines.append(f"| {lab} | {100 * p:.1f} % | [{100 * lo:.1f}, {100 * hi:.1f}] % |")
-    for lab, key, unit in (("drone–drone events per flight", "collisions_drone", ""),
-                           ("drone–obstacle events per flight", "collisions_obstacle", ""),
-                           ("max distance deviation [m]", "max_distance_deviation_m", ""),
-                           ("deviation p50 [m]", "deviation_p50_m", ""),
-                           ("deviation p95 [m]", "deviation_p95_m", ""),
-                           ("deviation p99 [m]", "deviation_p99_m", ""),
-                           ("time to goal [s]", "time_to_goal_s", "")):
-        m, h, n = summ[key]
-        lines.append(f"| {lab} (mean over flights) | {m:.3f} | ± {h:.3f} (n = {n}) |")
+        cells = []
+        for summ in summs.values():
+            p, lo, hi = summ[key]
+            cells += [f"{100 * p:.1f} %", f"[{100 * lo:.1f}, {100 * hi:.1f}] %"]
+        lines.append(f"| {lab} | " + " | ".join(cells) + " |")
+    for lab, key in (("drone–drone events per flight", "collisions_drone"),
+                     ("drone–obstacle events per flight", "collisions_obstacle"),
+                     ("max distance deviation [m]", "max_distance_deviation_m"),
+                     ("deviation p50 [m]", "deviation_p50_m"),
+                     ("deviation p95 [m]", "deviation_p95_m"),
+                     ("deviation p99 [m]", "deviation_p99_m"),
+                     ("time to goal [s]", "time_to_goal_s")):
+        cells = []
+        for summ in summs.values():
+            m, h, n = summ[key]
+            cells += [f"{m:.3f}", f"± {h:.3f} (n = {n})"]
+        lines.append(f"| {lab} (mean over flights) | " + " | ".join(cells) + " |")
 
     md = ["## Quadral-fuzzy fleet (ch.4)", "",
           ("The Fig.14-like course (`thesis_course`), MJX physics, the thesis's result "
@@ -572,14 +588,17 @@ def fleet_study(outdir, quick: bool = False, progress: bool = True):
             + f"; safe mode {m['safe_time_s']:.1f} s, leader avoiding "
             f"{m['avoid_time_s']:.1f} s.", "",
         ]
+    bd, bt = bts["design"], bts["tuned"]
     md += [
-        f"### Batch: {summ['n']} random courses × seeds", "",
-        (f"{bt['physics']} physics on {bt['device']}, sensor "
-         f"{bt['setup']['sensor']['n_h']} × {bt['setup']['sensor']['n_v']} rays, horizon "
-         f"{bt['setup']['horizon_s']:.0f} s, start jitter 0.1 m; {bt['wall_s']:.0f} s of "
-         f"flying in chunks of {bt['chunk']} (first chunk {bt['first_chunk_s']:.0f} s incl. "
-         "compilation). Rates with Wilson intervals, means with normal-approximation "
-         "intervals."), "",
+        f"### Batch: {summs['design']['n']} random courses × seeds", "",
+        (f"{bd['physics']} physics on {bd['device']}, sensor "
+         f"{bd['setup']['sensor']['n_h']} × {bd['setup']['sensor']['n_v']} rays, horizon "
+         f"{bd['setup']['horizon_s']:.0f} s (design) and {bt['setup']['horizon_s']:.0f} s "
+         f"(tuned: its leader is 2.7× slower), start jitter 0.1 m; {bd['wall_s']:.0f} s and "
+         f"{bt['wall_s']:.0f} s of flying in chunks of {bd['chunk']} (first chunk "
+         f"{bd['first_chunk_s']:.0f} s and {bt['first_chunk_s']:.0f} s incl. compilation). "
+         "The same courses and seeds for both. Rates with Wilson intervals, means with "
+         "normal-approximation intervals."), "",
         *lines, "",
         ("Definitions (contact events, deviation, transitions, the safe-mode hold): "
          "`ds_jax/fleet/_sim.py`. Cached parts: `fleet/*.json`."),

@@ -695,7 +695,7 @@ def spatial_study(outdir, quick: bool = False, progress: bool = True):
                      f"{th2[2][0]:.3f} m / {th2[3][0]:.3f} / {th2[4][0]:.3f} m/s",
                      (f"{avg(r['d_real'])} m / {avg(r['robot_speed'])} / "
                       f"{avg(r['object_speed'])} m/s") if r["count"] else
-                     "no event at this horizon",
+                     "0 events at this horizon",
                      "same events as the row above"))
     for key, name, th in (("tiny", "YOLOv3-tiny", "10 Hz"), ("full", "YOLOv3", "1.40 Hz")):
         rows.append((f"{name} rate (ch.6 §III-B)", th, f"{hz[key]:.2f} Hz",

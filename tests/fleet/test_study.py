@@ -42,18 +42,20 @@ def test_distance_families():
 
 def test_fleet_study_quick_and_cached(tmp_path, monkeypatch):
     monkeypatch.setattr(study, "thesis_setup", lambda quick: TINY)
-    monkeypatch.setattr(study, "batch_setup", lambda quick, gpu: TINY._replace(
+    monkeypatch.setattr(study, "batch_setup", lambda quick, gpu, variant="design": TINY._replace(
         log_positions=False))
     orig = study.batch
     monkeypatch.setattr(study, "batch", lambda folder, quick, variant="design", progress=True:
                         orig(folder, quick, variant, progress, n_courses=3, chunk=2))
     md, rows = study.fleet_study(tmp_path, quick=True, progress=False)
     assert "## Quadral-fuzzy fleet (ch.4)" in md and "Batch: 3 random courses" in md
-    assert len(rows) == 8 and all(len(r) == 4 for r in rows)
+    assert len(rows) == 10 and all(len(r) == 4 for r in rows)
+    assert [r[0].split(":")[0] for r in rows[6:]] == ["ch.4 batch (as designed)"] * 2 + [
+        "ch.4 batch (tuned)"] * 2
     assert rows[1][1] == rows[2][1] == "≤ 0.20" and "no exclusion" in rows[2][0]
     folder = tmp_path / "fleet"
     for f in ("thesis_design.json", "thesis_tuned.json", "batch_design_00000.json",
-              "batch_design_00002.json", "fig14_paths_design.png",
+              "batch_design_00002.json", "batch_tuned_00002.json", "fig14_paths_design.png",
               "fig15_distances_tuned.png", "deviation_design.png", "thesis_design_log.npz"):
         assert (folder / f).exists(), f
     doc = json.loads((folder / "thesis_design.json").read_text())
