@@ -22,6 +22,7 @@ finished parts, so an interrupted study resumes):
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import pathlib
 import time
@@ -357,7 +358,11 @@ def tank_study(outdir, quick: bool = False, progress: bool = True):
         v = virtual_tank(folder, quick)
     se = _cached(folder, "search", s, lambda: observation_search(folder, quick))
     rm = _cached(folder, "room", s, lambda: real_room(folder, quick))
-    cl = _cached(folder, "classic", s, lambda: classic(folder, quick))
+    # the binding's presence is part of the key: a part skipped without it is computed
+    # once it is installed
+    has_octomap = importlib.util.find_spec("octomap") is not None
+    cl = _cached(folder, "classic", {**s, "octomap": has_octomap},
+                 lambda: classic(folder, quick))
     tm = _cached(folder, "timing", s, lambda: timing(folder, quick))
     bt = _cached(folder, "batch", s, lambda: batch(folder, quick, progress))
     files = _figures(folder, v, bt, cl, se)
@@ -441,4 +446,8 @@ def tank_study(outdir, quick: bool = False, progress: bool = True):
         "`ds_jax/tank/_mapping.py` (classic baseline), `ds_jax/tank/_observation.py` "
         "(search). Cached parts: `tank/*.json`.",
     ]
+    if "skipped" in cl:
+        md += ["", (f"**The classic baseline (Table 3's classic column) was not run**: "
+                    f"{cl['skipped']}. Install it with `pip install -e \".[octomap]\"`; a "
+                    f"rerun on this folder then computes only that part.")]
     return "\n".join(md) + "\n", rows

@@ -48,3 +48,34 @@ def test_parts_are_cached_and_resume(study):
     assert [r[:3] for r in rows2] == [r[:3] for r in rows]
     for png in ("fig21_grid_confidence.png", "batch_errors.png"):
         assert (out / "tank" / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_classic_part_skipped_without_octomap_is_not_reused(study, tmp_path, monkeypatch):
+    """Without the binding the classic rows are left out (and the report says why); the
+    skipped part is cached under its own key, so once the binding is importable again a
+    rerun on the same folder gets the real part back, not the skip."""
+    import importlib.util
+    import shutil
+
+    from ds_jax.tank import study as tank_mod
+
+    out, _, rows = study
+    if not any("classic" in r[0] for r in rows):
+        pytest.skip("octomap-python not installed here")
+    work = tmp_path / "out"
+    shutil.copytree(out, work)
+    real = importlib.util.find_spec
+
+    def no_octomap(name, *a, **k):
+        if name == "octomap":
+            return None
+        return real(name, *a, **k)
+
+    monkeypatch.setattr(importlib.util, "find_spec", no_octomap)
+    monkeypatch.setattr(tank_mod, "classic", lambda folder, quick: {"skipped": "no binding"})
+    md, rows_off = tank_study(work, quick=True, progress=False)
+    assert not any("classic" in r[0] for r in rows_off)
+    assert "classic baseline (Table 3's classic column) was not run" in md
+    monkeypatch.undo()
+    _, rows_on = tank_study(work, quick=True, progress=False)  # the cached full part again
+    assert [r[:3] for r in rows_on] == [r[:3] for r in rows]
