@@ -8,15 +8,21 @@ from __future__ import annotations
 
 import datetime as _dt
 import math
-import os
 import platform
 import re
 import statistics
+import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
+
+_ROOT = str(Path(__file__).resolve().parent.parent)
+if _ROOT not in sys.path:  # the repository's ds_jax, also when it is not installed
+    sys.path.insert(0, _ROOT)
+
+from ds_jax._util import cpu_model, usable_cpus
 
 __all__ = [
     "Timing",
@@ -197,25 +203,6 @@ def write_markdown_section(path: Path, key: str, body: str, header: str = "# Ben
 # --------------------------------------------------------------------------------------------
 # machine / software description
 # --------------------------------------------------------------------------------------------
-
-
-def cpu_model() -> str:
-    """CPU model name (``/proc/cpuinfo`` on Linux; ``platform.processor()`` elsewhere)."""
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.lower().startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine() or "unknown CPU"
-
-
-def usable_cpus() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        return os.cpu_count() or 1
 
 
 def machine_summary() -> str:

@@ -15,6 +15,7 @@ import json
 import math
 import os
 import pathlib
+import platform
 import tempfile
 
 import numpy as np
@@ -136,3 +137,23 @@ def standalone_main(argv, prog: str, description: str, add_parsers, handle, dest
         msg = str(e)
     print(f"{prog}: error: {' '.join(msg.split())}", file=sys.stderr)
     raise SystemExit(2)
+
+
+def cpu_model() -> str:
+    """CPU model name (``/proc/cpuinfo`` on Linux; ``platform.processor()`` elsewhere)."""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.lower().startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown CPU"
+
+
+def usable_cpus() -> int:
+    """Cores this process may run on (its affinity mask; ``os.cpu_count()`` elsewhere)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1

@@ -508,32 +508,33 @@ def fleet_study(outdir, quick: bool = False, progress: bool = True):
               f"{_rate(summ['obstacle_collision'])}")),
         ]
 
+    def rate(v):
+        return f"{100 * v[0]:.1f} %", f"[{100 * v[1]:.1f}, {100 * v[2]:.1f}] %"
+
+    def mean(v):
+        return f"{v[0]:.3f}", f"± {v[1]:.3f} (n = {v[2]})"
+
     lines = ["| quantity | as designed | 95 % interval | tuned | 95 % interval |",
              "|---|---|---|---|---|"]
-    for lab, key in (("success (goal, no collision, no divergence)", "success"),
-                     ("reached the goal", "reached"),
-                     ("≥ 1 collision", "any_collision"),
-                     ("≥ 1 drone–drone collision", "drone_collision"),
-                     ("≥ 1 drone–obstacle collision", "obstacle_collision"),
-                     ("max deviation ≤ 0.20 m", "within_020"),
-                     ("diverged", "diverged")):
-        cells = []
-        for summ in summs.values():
-            p, lo, hi = summ[key]
-            cells += [f"{100 * p:.1f} %", f"[{100 * lo:.1f}, {100 * hi:.1f}] %"]
+    for lab, key, fmt in (
+            ("success (goal, no collision, no divergence)", "success", rate),
+            ("reached the goal", "reached", rate),
+            ("≥ 1 collision", "any_collision", rate),
+            ("≥ 1 drone–drone collision", "drone_collision", rate),
+            ("≥ 1 drone–obstacle collision", "obstacle_collision", rate),
+            ("max deviation ≤ 0.20 m", "within_020", rate),
+            ("diverged", "diverged", rate),
+            ("drone–drone events per flight (mean over flights)", "collisions_drone", mean),
+            ("drone–obstacle events per flight (mean over flights)", "collisions_obstacle",
+             mean),
+            ("max distance deviation [m] (mean over flights)", "max_distance_deviation_m",
+             mean),
+            ("deviation p50 [m] (mean over flights)", "deviation_p50_m", mean),
+            ("deviation p95 [m] (mean over flights)", "deviation_p95_m", mean),
+            ("deviation p99 [m] (mean over flights)", "deviation_p99_m", mean),
+            ("time to goal [s] (mean over flights)", "time_to_goal_s", mean)):
+        cells = [c for summ in summs.values() for c in fmt(summ[key])]
         lines.append(f"| {lab} | " + " | ".join(cells) + " |")
-    for lab, key in (("drone–drone events per flight", "collisions_drone"),
-                     ("drone–obstacle events per flight", "collisions_obstacle"),
-                     ("max distance deviation [m]", "max_distance_deviation_m"),
-                     ("deviation p50 [m]", "deviation_p50_m"),
-                     ("deviation p95 [m]", "deviation_p95_m"),
-                     ("deviation p99 [m]", "deviation_p99_m"),
-                     ("time to goal [s]", "time_to_goal_s")):
-        cells = []
-        for summ in summs.values():
-            m, h, n = summ[key]
-            cells += [f"{m:.3f}", f"± {h:.3f} (n = {n})"]
-        lines.append(f"| {lab} (mean over flights) | " + " | ".join(cells) + " |")
 
     md = ["## Quadral-fuzzy fleet (ch.4)", "",
           ("The Fig.14-like course (`thesis_course`), MJX physics, the thesis's result "

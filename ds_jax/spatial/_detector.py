@@ -53,6 +53,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .._util import usable_cpus
 from ._darknet import net_size, parse_cfg, yolo_heads
 
 LAYOUTS = ("darknet", "yolov5", "yolov8")
@@ -282,7 +283,7 @@ class YoloDetector:
         if resize not in ("cv2", "numpy"):
             raise ValueError(f"resize: expected 'cv2' or 'numpy', got {resize!r}")
         if threads is None:
-            threads = _usable_cores()
+            threads = usable_cpus()
         for name, v in (("threads", threads), ("inter_op_threads", inter_op_threads)):
             if not (isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= 1):
                 raise ValueError(f"{name}: expected an integer >= 1, got {v!r}")
@@ -476,13 +477,6 @@ class YoloDetector:
         return self.select(*self.candidates(outs), img.shape[:2])
 
     __call__ = detect
-
-
-def _usable_cores() -> int:
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except (AttributeError, OSError):
-        return max(1, os.cpu_count() or 1)
 
 
 def _check_fraction(name, v, upper_ok):

@@ -567,18 +567,9 @@ def detector_rates(folder, quick: bool):
 
 
 def _machine() -> str:
-    import os
-    import platform
+    from .._util import cpu_model, usable_cpus
 
-    name = platform.processor() or platform.machine()
-    try:
-        for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                name = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{name}, {len(os.sched_getaffinity(0))} usable cores"
+    return f"{cpu_model()}, {usable_cpus()} usable cores"
 
 
 def spatial_study(outdir, quick: bool = False, progress: bool = True):
@@ -699,7 +690,7 @@ def spatial_study(outdir, quick: bool = False, progress: bool = True):
                      "same events as the row above"))
     for key, name, th in (("tiny", "YOLOv3-tiny", "10 Hz"), ("full", "YOLOv3", "1.40 Hz")):
         rows.append((f"{name} rate (ch.6 §III-B)", th, f"{hz[key]:.2f} Hz",
-                     f"416 × 416, pre-processing + onnxruntime on {rates['machine']} "
-                     f"(thesis: Jetson Nano, darknet, whole frame); random weights, "
-                     f"timing only"))
+                     (f"416 × 416, pre-processing + onnxruntime on {rates['machine']} "
+                      f"(thesis: Jetson Nano, darknet, whole frame); random weights, "
+                      f"timing only")))
     return "\n".join(md), rows

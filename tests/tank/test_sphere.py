@@ -179,16 +179,17 @@ def _one_sided_cap(seed, n=4000, n_out=800, sigma=0.005, cos_cap=0.8, depth=0.1)
 def test_robust_unbiased_against_oracle_on_one_sided_background():
     """robust on inliers + 17 % one-sided background vs geometric on the inliers alone.
 
-    Measured mean difference 0.16 mm (sd 0.58 mm per seed) over these 8 seeds; the previous
-    Welsch weighting gave 1.16 mm and plain geometric on all points 62 mm.
+    Both fits batched over the 8 seeds (one compiled call each). Measured mean difference
+    0.15 mm (sd 0.61 mm per seed; largest centre difference 1.2 mm); the previous Welsch
+    weighting gave 1.16 mm (per-seed keys) and plain geometric on all points 62 mm.
     """
-    diff = []
-    for seed in range(8):
-        inl, allp = _one_sided_cap(seed)
-        oracle = fit_sphere(inl, method="geometric")
-        f = fit_sphere(allp, method="robust", key=jax.random.key(seed))
-        diff.append(float(f.radius) - float(oracle.radius))
-        assert np.linalg.norm(np.asarray(f.center) - np.asarray(oracle.center)) < 5e-3
+    caps = [_one_sided_cap(seed) for seed in range(8)]
+    oracle = fit_sphere_batch(np.stack([c[0] for c in caps]), method="geometric")
+    f = fit_sphere_batch(np.stack([c[1] for c in caps]), method="robust",
+                         key=jax.random.key(0))
+    diff = np.asarray(f.radius) - np.asarray(oracle.radius)
+    assert np.all(np.linalg.norm(np.asarray(f.center) - np.asarray(oracle.center), axis=1)
+                  < 5e-3)
     assert abs(np.mean(diff)) <= 0.5e-3
 
 
