@@ -207,9 +207,9 @@ def test_reproduce_help_lists_every_study(capsys):
 
 
 def test_fleet_is_mounted(capsys, tmp_path):
-    """``ds-jax fleet fly|sweep`` reach ds_jax.fleet's commands; their value errors become
+    """``ds-jax fleet fly|sweep|batch`` reach ds_jax.fleet's commands; their value errors become
     one ``ds-jax: error:`` line and exit status 2."""
-    for action, flag in (("fly", "--course"), ("sweep", "--axis")):
+    for action, flag in (("fly", "--course"), ("sweep", "--axis"), ("batch", "--courses")):
         with pytest.raises(SystemExit) as e:
             main(["fleet", action, "--help"])
         assert e.value.code == 0

@@ -1,4 +1,4 @@
-"""``fly`` and ``sweep`` subcommands (mounted by ``ds_jax.cli`` under ``ds-jax fleet``).
+"""``fly``, ``sweep`` and ``batch`` subcommands (mounted by ``ds_jax.cli`` under ``ds-jax fleet``).
 
 ::
 
@@ -7,12 +7,16 @@
                      [--rays NHxNV] [--points M] [--n-face F] [--dt S] [--substeps K]
     ds-jax fleet sweep --out DIR --axis NAME=V1,V2,... [--axis ...] [--courses B]
                        [--seed S] [--mode kinematic|mjx] [--horizon S] [...]
+    ds-jax fleet batch --out DIR [--courses B (1024)] [--chunk K] [--seed S]
+                       [--variant both|design|tuned] [--quick]
 
 ``fly`` writes ``DIR/metrics.json`` (at least ``collisions``, ``max_distance_deviation_m``,
 ``reached_goal``; every :class:`~ds_jax.fleet._sim.FlightMetrics` field plus the setup),
 ``DIR/log.npz`` (the 0.2 s log), ``DIR/fig14_paths.png``, ``DIR/fig15_distances.png`` and
 ``DIR/deviation.png``. ``sweep`` writes ``DIR/sweep.json``, ``DIR/sweep.npz`` and
-``DIR/heatmaps.png`` (axis names: ``ds_jax.fleet._sweep``).
+``DIR/heatmaps.png`` (axis names: ``ds_jax.fleet._sweep``). ``batch`` flies the fleet
+study's batch (``ds_jax.fleet.study.batch``) and writes ``DIR/batch.json`` and
+``DIR/batch.md``.
 
 Errors in the user's values raise ``ValueError``; ``ds_jax.cli.main`` turns them into one
 ``ds-jax: error: ...`` line and exit status 2.
@@ -80,7 +84,7 @@ def _setup_args(p: argparse.ArgumentParser, mode_default: str, horizon: float,
 
 
 def add_parsers(subparsers) -> None:
-    """Adds the ``fly`` and ``sweep`` parsers to an argparse ``subparsers`` object; each
+    """Adds the ``fly``, ``sweep`` and ``batch`` parsers to an argparse ``subparsers`` object; each
     sets ``fleet_handler``; call :func:`handle` with the parsed namespace."""
     f = subparsers.add_parser(
         "fly", help="fly one fleet through a course (closed loop)",
@@ -106,6 +110,28 @@ def add_parsers(subparsers) -> None:
                     "(sweep.json, sweep.npz, heatmaps.png) to DIR.")
     add_sweep_args(s)
     s.set_defaults(fleet_handler=cmd_sweep)
+
+    b = subparsers.add_parser(
+        "batch", help="fly the study's batch of random courses (success and collision rates)",
+        description="Fly B seeded random courses × start jitters with the settings of the "
+                    "fleet study's batch (MJX and the full SR4000 on a GPU; on a CPU the "
+                    "kinematic mode with a 44 × 36 sensor), one vmapped program per chunk; "
+                    "write batch.json (per-flight records and the summary with 95 % "
+                    "intervals) and batch.md to DIR. Finished chunks are cached in DIR, so "
+                    "an interrupted run resumes.")
+    b.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
+    b.add_argument("--courses", type=positive_int, default=1024, metavar="B",
+                   help="random courses (default: %(default)s)")
+    b.add_argument("--chunk", type=positive_int, default=None, metavar="K",
+                   help="flights per compiled call (default: all of them on a GPU, 64 on "
+                        "a CPU)")
+    b.add_argument("--seed", type=int, default=2021, metavar="S",
+                   help="(default: %(default)s, the study's)")
+    b.add_argument("--variant", choices=("design", "tuned", "both"), default="both",
+                   help="controller settings (default: %(default)s)")
+    b.add_argument("--quick", action="store_true",
+                   help="the study's quick settings (shorter horizon; smaller sensor on a CPU)")
+    b.set_defaults(fleet_handler=cmd_batch)
 
 
 def add_sweep_args(s: argparse.ArgumentParser) -> None:
@@ -218,8 +244,34 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def cmd_batch(args) -> int:
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    from . import study
+
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    variants = ("design", "tuned") if args.variant == "both" else (args.variant,)
+    doc, summs = {}, {}
+    for v in variants:
+        bt = study.batch(out, args.quick, v, n_courses=args.courses, chunk=args.chunk,
+                         seed=args.seed)
+        summs[v] = study.batch_summary(bt["records"])
+        doc[v] = dict(bt, summary=summs[v])
+        print(f"{v}: {bt['b']} courses, {bt['physics']} on {bt['device']}, "
+              f"{bt['wall_s']:.1f} s flying (first chunk {bt['first_chunk_s']:.1f} s)")
+    (out / "batch.json").write_text(json.dumps(doc, indent=1, default=json_default)
+                                    .replace("NaN", "null") + "\n")
+    table = "\n".join(study.batch_table(summs)) + "\n"
+    (out / "batch.md").write_text(table)
+    print(table, end="")
+    print(out / "batch.json")
+    return 0
+
+
 def handle(args) -> int:
-    """Runs the parsed ``fly``/``sweep`` command."""
+    """Runs the parsed ``fly``/``sweep``/``batch`` command."""
     return args.fleet_handler(args)
 
 

@@ -455,6 +455,40 @@ def _mci(t, unit="", digits=3):
     return f"{m:.{digits}f} ± {h:.{digits}f}{unit} (n = {n})"
 
 
+def batch_table(summs: dict) -> list[str]:
+    """Markdown lines of the batch table: one rate/mean column pair per entry of ``summs``
+    (``{"design"|"tuned": batch_summary(...)}``), in that order."""
+    def rate(v):
+        return f"{100 * v[0]:.1f} %", f"[{100 * v[1]:.1f}, {100 * v[2]:.1f}] %"
+
+    def mean(v):
+        return f"{v[0]:.3f}", f"± {v[1]:.3f} (n = {v[2]})"
+
+    names = {"design": "as designed", "tuned": "tuned"}
+    head = " | ".join(f"{names.get(v, v)} | 95 % interval" for v in summs)
+    lines = [f"| quantity | {head} |", "|---|" + "---|---|" * len(summs)]
+    for lab, key, fmt in (
+            ("success (goal, no collision, no divergence)", "success", rate),
+            ("reached the goal", "reached", rate),
+            ("≥ 1 collision", "any_collision", rate),
+            ("≥ 1 drone–drone collision", "drone_collision", rate),
+            ("≥ 1 drone–obstacle collision", "obstacle_collision", rate),
+            ("max deviation ≤ 0.20 m", "within_020", rate),
+            ("diverged", "diverged", rate),
+            ("drone–drone events per flight (mean over flights)", "collisions_drone", mean),
+            ("drone–obstacle events per flight (mean over flights)", "collisions_obstacle",
+             mean),
+            ("max distance deviation [m] (mean over flights)", "max_distance_deviation_m",
+             mean),
+            ("deviation p50 [m] (mean over flights)", "deviation_p50_m", mean),
+            ("deviation p95 [m] (mean over flights)", "deviation_p95_m", mean),
+            ("deviation p99 [m] (mean over flights)", "deviation_p99_m", mean),
+            ("time to goal [s] (mean over flights)", "time_to_goal_s", mean)):
+        cells = [c for summ in summs.values() for c in fmt(summ[key])]
+        lines.append(f"| {lab} | " + " | ".join(cells) + " |")
+    return lines
+
+
 # ----------------------------------------------------------------------------- study
 
 
@@ -508,33 +542,7 @@ def fleet_study(outdir, quick: bool = False, progress: bool = True):
               f"{_rate(summ['obstacle_collision'])}")),
         ]
 
-    def rate(v):
-        return f"{100 * v[0]:.1f} %", f"[{100 * v[1]:.1f}, {100 * v[2]:.1f}] %"
-
-    def mean(v):
-        return f"{v[0]:.3f}", f"± {v[1]:.3f} (n = {v[2]})"
-
-    lines = ["| quantity | as designed | 95 % interval | tuned | 95 % interval |",
-             "|---|---|---|---|---|"]
-    for lab, key, fmt in (
-            ("success (goal, no collision, no divergence)", "success", rate),
-            ("reached the goal", "reached", rate),
-            ("≥ 1 collision", "any_collision", rate),
-            ("≥ 1 drone–drone collision", "drone_collision", rate),
-            ("≥ 1 drone–obstacle collision", "obstacle_collision", rate),
-            ("max deviation ≤ 0.20 m", "within_020", rate),
-            ("diverged", "diverged", rate),
-            ("drone–drone events per flight (mean over flights)", "collisions_drone", mean),
-            ("drone–obstacle events per flight (mean over flights)", "collisions_obstacle",
-             mean),
-            ("max distance deviation [m] (mean over flights)", "max_distance_deviation_m",
-             mean),
-            ("deviation p50 [m] (mean over flights)", "deviation_p50_m", mean),
-            ("deviation p95 [m] (mean over flights)", "deviation_p95_m", mean),
-            ("deviation p99 [m] (mean over flights)", "deviation_p99_m", mean),
-            ("time to goal [s] (mean over flights)", "time_to_goal_s", mean)):
-        cells = [c for summ in summs.values() for c in fmt(summ[key])]
-        lines.append(f"| {lab} | " + " | ".join(cells) + " |")
+    lines = batch_table(summs)
 
     md = ["## Quadral-fuzzy fleet (ch.4)", "",
           ("The Fig.14-like course (`thesis_course`), MJX physics, the thesis's result "

@@ -128,3 +128,36 @@ def test_cli_sweep(tmp_path):
     assert doc["axes"] == {"switch_distance": [1.5, 2.5]}
     assert np.shape(doc["collision_rate"]) == (2,)
     assert (out / "heatmaps.png").exists() and (out / "sweep.npz").exists()
+
+
+def test_cli_batch_writes_summary_and_resumes(tmp_path, monkeypatch):
+    """``fleet batch`` flies B courses in chunks, writes the records and a summary whose
+    rates are recounted here from the records; a rerun takes every chunk from its cache."""
+    monkeypatch.setattr(study, "batch_setup", lambda quick, gpu, variant="design": TINY._replace(
+        log_positions=False))
+    out = tmp_path / "b"
+    argv = ["batch", "--out", str(out), "--courses", "3", "--chunk", "2", "--variant", "design"]
+    assert _cli.main(argv) == 0
+    doc = json.loads((out / "batch.json").read_text())
+    assert set(doc) == {"design"}
+    recs, summ = doc["design"]["records"], doc["design"]["summary"]
+    assert len(recs) == 3 and summ["n"] == 3 and doc["design"]["chunk"] == 2
+    k = sum(r["reached_goal"] and r["collisions"] == 0 and not r["diverged"] for r in recs)
+    assert summ["success"][0] == pytest.approx(k / 3)
+    hit = sum(r["collisions"] > 0 for r in recs)
+    assert summ["any_collision"][0] == pytest.approx(hit / 3)
+    table = (out / "batch.md").read_text()
+    assert table.startswith("| quantity | as designed | 95 % interval |")
+    assert table.count("\n") == 2 + 14
+    stamps = {p.name: p.stat().st_mtime_ns for p in out.glob("batch_design_*.json")}
+    assert sorted(stamps) == ["batch_design_00000.json", "batch_design_00002.json"]
+    from ds_jax.fleet import _sim
+
+    class NoFlying:
+        def batch(self, *a):
+            pytest.fail("recomputed")
+
+    monkeypatch.setattr(_sim, "cached_flight", lambda setup: NoFlying())
+    assert _cli.main(argv) == 0
+    assert json.loads((out / "batch.json").read_text())["design"]["records"] == recs
+    assert stamps == {p.name: p.stat().st_mtime_ns for p in out.glob("batch_design_*.json")}
