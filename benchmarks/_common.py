@@ -215,9 +215,14 @@ def machine_summary() -> str:
                     break
     except OSError:
         pass
+    gpu = ""
+    if "jax" in sys.modules:  # name the accelerator card (jax.devices() says only "cuda:0")
+        kinds = sorted({d.device_kind for d in sys.modules["jax"].devices()
+                        if d.platform != "cpu"})
+        gpu = f"; accelerator: {', '.join(kinds)}" if kinds else ""
     return (
         f"{cpu_model()}, {usable_cpus()} usable cores{mem}; "
-        f"{platform.system()} {platform.release()}; Python {platform.python_version()}"
+        f"{platform.system()} {platform.release()}; Python {platform.python_version()}{gpu}"
     )
 
 

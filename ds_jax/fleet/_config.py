@@ -144,6 +144,13 @@ class FleetConfig(NamedTuple):
             drone must first correct its orientation angle"). 0 (default) is the thesis's
             literal single-input worker (§III-B), which drives forward at the speed of δe
             whatever the bearing and overshoots when its slot moves sideways.
+        leader_wait_m: () m. Formation feedback to the leader (ours): with e the largest
+            worker–leader distance deviation |‖w − l‖ − ‖Vd‖| of the current positions,
+            the leader's nominal command (vx, vy, vz, ωz; not its self-preservation
+            correction) is multiplied by ``max(0.25, 1 - relu(e - d) / d)`` for d =
+            ``leader_wait_m``: full speed while every worker is within d of its distance,
+            a quarter of it from 2d on, so the slots stop running away from lagging
+            workers. 0 (default) turns it off: the thesis's leader ignores the workers.
         max_vxy: () m/s. Final clip of the horizontal command norm. 2.0 m/s: never binds
             for the default settings (vx ≤ 1, |vy| ≤ 1, slide ≤ 1 m/s; override mode).
         max_vz: () m/s. Final clip of |vz|. 4.0 m/s = the worker vz universe (§III-B).
@@ -166,6 +173,7 @@ class FleetConfig(NamedTuple):
     tilt_weight: jax.Array  # () 1
     worker_align_radius: jax.Array  # () m
     worker_heading_gate: jax.Array  # () 1
+    leader_wait_m: jax.Array  # () m
     max_vxy: jax.Array  # () m/s
     max_vz: jax.Array  # () m/s
     max_wz: jax.Array  # () rad/s
@@ -206,6 +214,7 @@ def default_config(dtype=None) -> FleetConfig:
         tilt_weight=a(0.0),
         worker_align_radius=a(0.05),
         worker_heading_gate=a(0.0),
+        leader_wait_m=a(0.0),
         max_vxy=a(2.0),
         max_vz=a(4.0),
         max_wz=a(4.0),
@@ -414,7 +423,8 @@ def check_config(cfg) -> FleetConfig:
                     "max_wz") and not np.all(arr > 0):
             raise ValueError(f"cfg.{name}: expected > 0, got {arr}")
         if name in ("switch_distance", "body_radius", "obstacle_radius", "safe_distance",
-                    "safe_lateral_min", "worker_align_radius") and not np.all(arr >= 0):
+                    "safe_lateral_min", "worker_align_radius", "leader_wait_m") and not np.all(
+                arr >= 0):
             raise ValueError(f"cfg.{name}: expected >= 0, got {arr}")
         if name in ("avoid_yaw_weight", "sp_override", "tilt_weight",
                     "worker_heading_gate") and not np.all(

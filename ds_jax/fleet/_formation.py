@@ -212,6 +212,22 @@ def formation_slots_core(params: FleetParams, cfg: FleetConfig, leader: DroneObs
 # ------------------------------------------------------------------------ fleet step
 
 
+def leader_wait_gain(cfg: FleetConfig, pos):
+    """Factor of the leader's nominal command (``FleetConfig.leader_wait_m``): 1 while
+    every worker of ``pos (N, 3)`` is within d of its formation distance, falling linearly
+    to 0.25 at 2d; 1 when d = 0 (off)."""
+    d = cfg.leader_wait_m
+    rel = pos[1:] - pos[:1]
+    s = jnp.sum(rel * rel, axis=-1)
+    dist = jnp.sqrt(jnp.where(s > 0, s, 1.0)) * (s > 0)
+    v = jnp.sum(cfg.vd_cruiser * cfg.vd_cruiser, axis=-1)
+    err = jnp.max(jnp.abs(dist - jnp.sqrt(jnp.where(v > 0, v, 1.0)) * (v > 0)))
+    on = d > 0
+    safe_d = jnp.where(on, d, 1.0)
+    gain = jnp.maximum(0.25, 1.0 - jax.nn.relu(err - safe_d) / safe_d)
+    return jnp.where(on, gain, 1.0)
+
+
 def _fleet_commands(params, cfg, fleet, goal, obstacles, mask, inference, switch, order,
                     n_face, formation_obstacle=None, formation_valid=None,
                     deviation_prev=None, deviation_max_step=None):
@@ -232,6 +248,7 @@ def _fleet_commands(params, cfg, fleet, goal, obstacles, mask, inference, switch
     # 3. workers (§III-B): three single-input FIS towards the slots
     wcmd, winfo = jax.vmap(_worker_command, in_axes=(None, None, 0, 0, None, None))(
         params, cfg, workers, slots, leader.rpy[2], inference)
+    lcmd = lcmd * leader_wait_gain(cfg, fleet.pos)
     nominal = jnp.concatenate([lcmd[None, :], wcmd], axis=0)  # (N, 4)
     # 4. self-preservation (§III-C) of every drone against the others and the obstacles
     nb = jnp.concatenate([fleet.pos, obstacles], axis=0)  # (N + K, 3)

@@ -5,7 +5,8 @@ flights), summarised as collision rates and formation errors (heatmaps).
 Swept quantities (:data:`AXES`; any number of them, their Cartesian product is the grid):
 
 - ``switch_distance``, ``cube_half``, ``escape_speed``, ``safe_distance``,
-  ``worker_heading_gate`` — fields of :class:`~ds_jax.fleet.FleetConfig` (metres, m/s, 1);
+  ``worker_heading_gate``, ``leader_wait_m`` — fields of :class:`~ds_jax.fleet.FleetConfig`
+  (metres, m/s, 1);
 - ``hold_s``, ``memory_s``, ``deviation_rate_dps`` — the safe-mode hold, the deviation
   FIS's obstacle memory (s) and the rate limit of the applied deviation angles (deg/s;
   may be inf) of :class:`~ds_jax.fleet._sim.FlightConfig`;
@@ -34,7 +35,7 @@ from ..fuzzy import KINDS
 from ._config import ENGINES, FleetConfig, FleetParams, _engines, float_dtype
 
 CONFIG_AXES = ("switch_distance", "cube_half", "escape_speed", "safe_distance",
-               "worker_heading_gate")
+               "worker_heading_gate", "leader_wait_m")
 FLIGHT_AXES = ("hold_s", "memory_s", "deviation_rate_dps")
 AXES = CONFIG_AXES + FLIGHT_AXES + ("mf:<field>.<in|out><i>",)
 _MF = re.compile(r"^mf:([a-z_]+)\.(in|out)(\d+)$")
@@ -118,7 +119,8 @@ def check_axes(axes: dict) -> dict:
             raise ValueError(f"axes[{name!r}]: MF scale factors must be > 0, got {v}")
         if name in ("cube_half", "escape_speed", "deviation_rate_dps") and not np.all(v > 0):
             raise ValueError(f"axes[{name!r}]: expected values > 0, got {v}")
-        if name in ("switch_distance", "safe_distance", "hold_s", "memory_s") and not np.all(
+        if name in ("switch_distance", "safe_distance", "hold_s", "memory_s",
+                    "leader_wait_m") and not np.all(
                 v >= 0):
             raise ValueError(f"axes[{name!r}]: expected values >= 0, got {v}")
         if name == "worker_heading_gate" and not np.all((v >= 0) & (v <= 1)):

@@ -307,3 +307,25 @@ def test_deviation_rate_limit():
         d = np.linalg.norm(np.asarray(info.formation.slots) - np.array([0.0, 0.0, 2.0]),
                            axis=1)
         np.testing.assert_allclose(d, np.linalg.norm(VD, axis=1), atol=1e-12)
+
+
+@pytest.mark.parametrize("shift", [0.0, 0.05, 0.15, 0.18, 0.5])
+def test_leader_wait(shift):
+    """``leader_wait_m`` d scales the leader's nominal command by max(0.25, 1 - relu(e - d)
+    / d), e the largest worker–leader distance error (here the left worker moved ``shift``
+    straight away from the leader: its distance error is ``shift``); the workers' commands
+    are untouched; d = 0 is the thesis's leader."""
+    fl = in_formation()
+    away = np.array([-1.5, 1.5, 0.0]) / np.linalg.norm([-1.5, 1.5])
+    fl = fl._replace(pos=fl.pos.at[2].add(F(shift * away)))
+    ob, m = obstacles()
+    goal = F([20.0, 0.0, 2.0])
+    _, info0 = FLEET(P, C, fl, goal, ob, m)
+    cfg = C._replace(leader_wait_m=F(0.1))
+    _, info = FLEET(P, cfg, fl, goal, ob, m)
+    want = max(0.25, 1.0 - max(shift - 0.1, 0.0) / 0.1)
+    np.testing.assert_allclose(info.nominal[0], want * np.asarray(info0.nominal[0]), atol=1e-12)
+    np.testing.assert_allclose(info.nominal[1:], info0.nominal[1:], atol=1e-12)
+    assert float(info0.nominal[0, 0]) == pytest.approx(VX_A4)
+    np.testing.assert_allclose(fleet._formation.leader_wait_gain(cfg, fl.pos), want, atol=1e-12)
+    np.testing.assert_allclose(fleet._formation.leader_wait_gain(C, fl.pos), 1.0)
