@@ -309,14 +309,17 @@ def _table_inference(engine):
     wpos = np.asarray([offsets[blocks.index(bi)] + ri for bi, ri in wsel])
 
     def f(params, x):
-        x = jnp.asarray(x)
-        deg = jnp.ones((idx.shape[0],), x.dtype)
+        # x: (n_in,) array, or a tuple of n_in scalars: then an input that does not vary
+        # along a vmapped axis keeps its memberships unbatched (computed once)
+        xs = list(x) if isinstance(x, tuple) else [jnp.asarray(x)[i] for i in range(n_in)]
+        dtype = jnp.result_type(*xs)
+        deg = jnp.ones((idx.shape[0],), dtype)
         for i, v in enumerate(S.inputs):
-            xi = x[i]
+            xi = xs[i]
             if v.lock_range:
                 xi = bound(xi, params.inputs[i].range[0], params.inputs[i].range[1])
             mu = jnp.concatenate([_memberships(v.terms, params.inputs[i].terms, xi),
-                                  jnp.ones((1,), x.dtype)])
+                                  jnp.ones((1,), dtype)])
             deg = deg * mu[gather[:, i]]
         w = jnp.concatenate([jnp.atleast_1d(params.weights[bi]) for bi in blocks])[wpos]
         deg = w * deg
@@ -326,10 +329,10 @@ def _table_inference(engine):
             sel = np.nonzero(out_var == o)[0]
             op = params.outputs[o]
             if sel.size == 0:
-                ys.append(jnp.asarray(op.default, x.dtype))
+                ys.append(jnp.asarray(op.default, dtype))
                 continue
             heights = jnp.stack([op.terms[j][-1] if KINDS[t.kind].has_height else
-                                 jnp.ones((), x.dtype) for j, t in enumerate(v.terms)])
+                                 jnp.ones((), dtype) for j, t in enumerate(v.terms)])
             centres = jnp.stack([center(t.kind, op.terms[j]) for j, t in enumerate(v.terms)])
             tt = out_term[sel]
             a = jnp.where(fired[sel], heights[tt] * deg[sel], 0.0)
@@ -339,9 +342,10 @@ def _table_inference(engine):
             y = jnp.where(jnp.any(fired[sel]) & ok, y, op.default)
             if v.lock_range:
                 y = bound(y, op.range[0], op.range[1])
-            ys.append(y.astype(x.dtype))
+            ys.append(y.astype(dtype))
         return jnp.stack(ys)
 
+    f.takes_tuple = True
     return f
 
 

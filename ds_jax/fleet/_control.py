@@ -191,12 +191,21 @@ def clip_command(cfg: FleetConfig, cmd):
 
 
 def _fis(params: FleetParams, field: str, inference: str, x):
-    """Engine ``field`` of ``params`` at ``x (n_in,)`` with inputs clipped to the universes."""
+    """Engine ``field`` of ``params`` at ``x`` with inputs clipped to the universes.
+
+    ``x``: an ``(n_in,)`` array, or a tuple of ``n_in`` scalars — under ``vmap`` an input
+    of the tuple that is not batched keeps its memberships unbatched (the compact
+    product evaluator; the self-preservation field's 6·F² vectors share one vx, ωz)."""
     ep = getattr(params, field)
+    fn = _inference_fns(inference)[field]
+    if isinstance(x, tuple):
+        xs = tuple(jnp.clip(jnp.asarray(xi, v.range.dtype), v.range[0], v.range[1])
+                   for xi, v in zip(x, ep.inputs))
+        return fn(ep, xs) if getattr(fn, "takes_tuple", False) else fn(ep, jnp.stack(xs))
     lo = jnp.stack([v.range[0] for v in ep.inputs])
     hi = jnp.stack([v.range[1] for v in ep.inputs])
     x = jnp.clip(jnp.asarray(x, lo.dtype), lo, hi)
-    return _inference_fns(inference)[field](ep, x)
+    return fn(ep, x)
 
 
 def leader_position_control(params, cfg, leader: DroneObs, goal, *, inference="product"):

@@ -113,15 +113,15 @@ def possibility_field(params: FleetParams, cfg: FleetConfig, vx, wz, *, inferenc
     pts = cfg.cube_half * q
     de = jnp.sqrt(jnp.sum(pts * pts, axis=1))  # eq.2 from the centre, >= h > 0
     da = wrap_deg(jnp.rad2deg(jnp.arctan2(pts[:, 1], pts[:, 0])))  # Alg.1 with yaw 0
-    vx = jnp.broadcast_to(jnp.asarray(vx, de.dtype), de.shape)
-    wz = jnp.broadcast_to(jnp.asarray(wz, de.dtype), de.shape)
+    vx = jnp.asarray(vx, de.dtype)
+    wz = jnp.asarray(wz, de.dtype)
 
-    def one(e, a, v, w):
-        p_lin = _fis(params, "sp_linear", inference, jnp.stack([e, a, v]))[0]
-        p_ang = _fis(params, "sp_angular", inference, jnp.stack([e, a, w]))[0]
+    def one(e, a):  # vx, ωz shared by every vector: their memberships are computed once
+        p_lin = _fis(params, "sp_linear", inference, (e, a, vx))[0]
+        p_ang = _fis(params, "sp_angular", inference, (e, a, wz))[0]
         return p_lin + p_ang - p_lin * p_ang  # s-norm algebraic sum (§III-C)
 
-    return pts, jax.vmap(one)(de, da, vx, wz)
+    return pts, jax.vmap(one)(de, da)
 
 
 def _neighbour(pts, poss, h, c, r):

@@ -125,6 +125,26 @@ def test_table_inference_matches_engine(field):
     np.testing.assert_allclose(got, want, atol=1e-12)
 
 
+@pytest.mark.parametrize("field", ["sp_linear", "sp_angular", "deviation"])
+def test_table_inference_tuple_inputs(field):
+    """Inputs passed as a tuple, the last one shared along the vmapped axis (as the
+    self-preservation field passes vx, ωz): the same outputs as the fuzzylite-semantics
+    engine evaluated row by row."""
+    eng = _engines("product")[field]
+    f = _inference_fns("product")[field]
+    assert f.takes_tuple
+    lo = np.array([v.range[0] for v in eng.params.inputs])
+    hi = np.array([v.range[1] for v in eng.params.inputs])
+    rng = np.random.default_rng(3)
+    x = rng.uniform(lo, hi, size=(120, lo.size))
+    for shared in (lo[2], 0.5 * (lo[2] + hi[2]), 0.37 * lo[2] + 0.63 * hi[2]):
+        x[:, 2] = shared
+        want = evaluate(eng, x)
+        got = jax.jit(jax.vmap(lambda a, b, c: f(eng.params, (a, b, c)), in_axes=(0, 0, None)))(
+            jnp.asarray(x[:, 0]), jnp.asarray(x[:, 1]), jnp.asarray(shared))
+        np.testing.assert_allclose(got, want, atol=1e-12)
+
+
 # -------------------------------------------------------------- leader position control
 
 
