@@ -303,6 +303,9 @@ def _table_inference(engine):
     out_var, out_term = np.asarray(out_var), np.asarray(out_term)
     n_terms = [len(v.terms) for v in S.inputs]
     gather = np.where(idx < 0, np.asarray(n_terms)[None, :], idx)  # absent -> the "1" slot
+    # rule rows as one-hot (T_i + 1, A) matrices: a product instead of a gather (a batched
+    # gather is slow on the CPU; adding exact zeros keeps the values exact)
+    onehot = [np.eye(n + 1)[gather[:, i]].T for i, n in enumerate(n_terms)]
     threshold = S.threshold
     blocks = sorted({bi for bi, _ in wsel})
     offsets = np.cumsum([0] + [len(S.blocks[bi].rules) for bi in blocks])
@@ -320,7 +323,9 @@ def _table_inference(engine):
                 xi = bound(xi, params.inputs[i].range[0], params.inputs[i].range[1])
             mu = jnp.concatenate([_memberships(v.terms, params.inputs[i].terms, xi),
                                   jnp.ones((1,), dtype)])
-            deg = deg * mu[gather[:, i]]
+            mu = jnp.where(mu == mu, mu, 0.0)  # NaN never fires, and 0 never fires either
+            deg = deg * jnp.dot(mu, onehot[i].astype(dtype),
+                                precision=jax.lax.Precision.HIGHEST)  # = mu[gather[:, i]]
         w = jnp.concatenate([jnp.atleast_1d(params.weights[bi]) for bi in blocks])[wpos]
         deg = w * deg
         fired = deg >= threshold  # NaN never fires
@@ -335,11 +340,13 @@ def _table_inference(engine):
                                  jnp.ones((), dtype) for j, t in enumerate(v.terms)])
             centres = jnp.stack([center(t.kind, op.terms[j]) for j, t in enumerate(v.terms)])
             tt = out_term[sel]
-            a = jnp.where(fired[sel], heights[tt] * deg[sel], 0.0)
+            every = sel.size == deg.shape[0]  # one output: no gather of the rule rows
+            d_o, f_o = (deg, fired) if every else (deg[sel], fired[sel])
+            a = jnp.where(f_o, heights[tt] * d_o, 0.0)
             den = jnp.sum(a)
             ok = den > 0
             y = jnp.sum(a * centres[tt]) / jnp.where(ok, den, 1.0)
-            y = jnp.where(jnp.any(fired[sel]) & ok, y, op.default)
+            y = jnp.where(jnp.any(f_o) & ok, y, op.default)
             if v.lock_range:
                 y = bound(y, op.range[0], op.range[1])
             ys.append(y.astype(dtype))

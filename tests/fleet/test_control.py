@@ -137,9 +137,9 @@ def test_table_inference_tuple_inputs(field):
     hi = np.array([v.range[1] for v in eng.params.inputs])
     rng = np.random.default_rng(3)
     x = rng.uniform(lo, hi, size=(120, lo.size))
-    for shared in (lo[2], 0.5 * (lo[2] + hi[2]), 0.37 * lo[2] + 0.63 * hi[2]):
+    for shared in (lo[2], 0.5 * (lo[2] + hi[2]), 0.37 * lo[2] + 0.63 * hi[2], np.nan):
         x[:, 2] = shared
-        want = evaluate(eng, x)
+        want = evaluate(eng, x, nan_policy="propagate")
         got = jax.jit(jax.vmap(lambda a, b, c: f(eng.params, (a, b, c)), in_axes=(0, 0, None)))(
             jnp.asarray(x[:, 0]), jnp.asarray(x[:, 1]), jnp.asarray(shared))
         np.testing.assert_allclose(got, want, atol=1e-12)
