@@ -323,7 +323,7 @@ def _table_inference(engine):
                 xi = bound(xi, params.inputs[i].range[0], params.inputs[i].range[1])
             mu = jnp.concatenate([_memberships(v.terms, params.inputs[i].terms, xi),
                                   jnp.ones((1,), dtype)])
-            mu = jnp.where(mu == mu, mu, 0.0)  # NaN never fires, and 0 never fires either
+            mu = jnp.where(jnp.isnan(mu), 0.0, mu)  # NaN never fires, and 0 never fires either
             deg = deg * jnp.dot(mu, onehot[i].astype(dtype),
                                 precision=jax.lax.Precision.HIGHEST)  # = mu[gather[:, i]]
         w = jnp.concatenate([jnp.atleast_1d(params.weights[bi]) for bi in blocks])[wpos]
