@@ -286,6 +286,9 @@ def main(argv: list[str] | None = None) -> int:
     ``ds-jax: error: ...`` for a bad file or value).
     """
     argv = _fix_negative_rows(list(sys.argv[1:] if argv is None else argv))
+    if argv == ["--version"]:  # without building the subcommands' parsers (they import jax)
+        print(f"{PROG} {__version__}")
+        return 0
     args = _parser().parse_args(argv)
     from .fuzzy import FllError
 

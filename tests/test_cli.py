@@ -9,6 +9,7 @@ output range). ``reproduce --quick`` runs once per module (module-scoped fixture
 from __future__ import annotations
 
 import re
+import sys
 
 import numpy as np
 import pytest
@@ -101,10 +102,19 @@ def _error_line(capsys, argv) -> str:
 
 
 def test_version(capsys):
-    with pytest.raises(SystemExit) as exc:
-        main(["--version"])
-    assert exc.value.code == 0
+    assert main(["--version"]) == 0
     assert capsys.readouterr().out.strip() == f"ds-jax {__version__}"
+
+
+def test_version_does_not_import_jax():
+    """``ds-jax --version`` answers without building the subcommands (no jax import)."""
+    import subprocess
+
+    code = ("import sys; from ds_jax.cli import main; rc = main(['--version']); "
+            "print('jax' in sys.modules, rc)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert out == ["ds-jax", __version__, "False", "0"]
 
 
 def test_eval_matches_hand_computed_centroid(tiny, tmp_path, capsys):
