@@ -108,23 +108,29 @@ def check_axes(axes: dict) -> dict:
     """Validates ``{name: values}``; returns ``{name: float64 numpy (n,)}``."""
     if not isinstance(axes, dict) or not axes:
         raise ValueError("axes: expected a non-empty dict {axis name: values}")
+    from ._config import check_config, default_config
+    from ._sim import check_flight_config, default_flight_config
+
     out = {}
     for name, vals in axes.items():
         if name not in CONFIG_AXES + FLIGHT_AXES:
             parse_mf(name)
         v = np.asarray(vals, float).reshape(-1)
-        if v.size == 0 or not np.all(np.isfinite(v) | (name == "deviation_rate_dps")):
+        if v.size == 0:
             raise ValueError(f"axes[{name!r}]: expected a non-empty list of finite numbers")
-        if name.startswith("mf:") and not np.all(v > 0):
-            raise ValueError(f"axes[{name!r}]: MF scale factors must be > 0, got {v}")
-        if name in ("cube_half", "escape_speed", "deviation_rate_dps") and not np.all(v > 0):
-            raise ValueError(f"axes[{name!r}]: expected values > 0, got {v}")
-        if name in ("switch_distance", "safe_distance", "hold_s", "memory_s",
-                    "leader_wait_m") and not np.all(
-                v >= 0):
-            raise ValueError(f"axes[{name!r}]: expected values >= 0, got {v}")
-        if name == "worker_heading_gate" and not np.all((v >= 0) & (v <= 1)):
-            raise ValueError(f"axes[{name!r}]: expected weights in [0, 1], got {v}")
+        if name.startswith("mf:"):
+            if not np.all(np.isfinite(v) & (v > 0)):
+                raise ValueError(f"axes[{name!r}]: MF scale factors must be finite and > 0, "
+                                 f"got {v}")
+        else:  # the configuration's own validators: one table of constraints
+            for x in v:
+                try:
+                    if name in CONFIG_AXES:
+                        check_config(default_config()._replace(**{name: x}))
+                    else:
+                        check_flight_config(default_flight_config()._replace(**{name: x}))
+                except ValueError as e:
+                    raise ValueError(f"axes[{name!r}]: {e}") from None
         out[name] = v
     return out
 

@@ -125,3 +125,10 @@ def test_bad_axes():
         check_axes({"deviation_rate_dps": [0.0]})
     with pytest.raises(ValueError, match=r"\[0, 1\]"):
         check_axes({"worker_heading_gate": [1.5]})
+    # the constraints are the configuration validators' own
+    with pytest.raises(ValueError, match=r"leader_wait_m.*>= 0"):
+        check_axes({"leader_wait_m": [0.1, -0.1]})
+    with pytest.raises(ValueError, match=r"memory_s.*finite"):
+        check_axes({"memory_s": [np.inf]})
+    with pytest.raises(ValueError, match=r"cube_half.*> 0"):
+        check_axes({"cube_half": [0.0]})
