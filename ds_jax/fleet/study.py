@@ -335,7 +335,8 @@ def batch_setup(quick: bool, gpu: bool, variant: str = "design"):
 BATCH_FIELDS = ("collisions", "collisions_drone", "collisions_obstacle", "floor_contacts",
                 "max_distance_deviation_m", "max_distance_deviation_all_m",
                 "deviation_p50_m", "deviation_p95_m", "deviation_p99_m", "reached_goal",
-                "time_to_goal_s", "diverged", "safe_time_s")
+                "time_to_goal_s", "diverged", "safe_time_s", "obstacle_contact_leader",
+                "obstacle_contact_workers")
 
 
 def batch(folder: pathlib.Path, quick: bool, variant: str = "design", progress=True,
@@ -360,7 +361,7 @@ def batch(folder: pathlib.Path, quick: bool, variant: str = "design", progress=T
     courses = jax.vmap(lambda k: random_course(k, setup.capacity))(ckeys)
     records, wall, first = [], 0.0, None
     settings = {"setup": _setup_dict(setup), "variant": variant, "seed": seed, "b": b,
-                "chunk": chunk, "version": 1}
+                "chunk": chunk, "version": 2}
     if overrides:
         settings["overrides"] = dict(overrides)
     for lo in range(0, b, chunk):
@@ -374,6 +375,9 @@ def batch(folder: pathlib.Path, quick: bool, variant: str = "design", progress=T
             jax.block_until_ready(fl)
             dt = time.perf_counter() - t0
             md = {k: np.asarray(v) for k, v in fl.metrics._asdict().items()}
+            hit = np.asarray(fl.log.hit_obstacle)  # (chunk, samples, N): who touched
+            md["obstacle_contact_leader"] = hit[:, :, 0].any(axis=1)
+            md["obstacle_contact_workers"] = hit[:, :, 1:].any(axis=(1, 2))
             return {"records": [_record(md, i) for i in range(hi - lo)], "wall_s": dt}
 
         part = _cached(folder, f"batch_{variant}_{lo:05d}", settings, compute)
@@ -437,6 +441,8 @@ def batch_summary(records) -> dict:
         "any_collision": rate(lambda r: r["collisions"] > 0),
         "drone_collision": rate(lambda r: r["collisions_drone"] > 0),
         "obstacle_collision": rate(lambda r: r["collisions_obstacle"] > 0),
+        "leader_obstacle": rate(lambda r: r["obstacle_contact_leader"]),
+        "worker_obstacle": rate(lambda r: r["obstacle_contact_workers"]),
         "diverged": rate(lambda r: r["diverged"]),
         "within_020": rate(lambda r: r["max_distance_deviation_m"] is not None
                            and r["max_distance_deviation_m"] <= THESIS["max_deviation_m"]),
@@ -477,6 +483,8 @@ def batch_table(summs: dict) -> list[str]:
             ("≥ 1 collision", "any_collision", rate),
             ("≥ 1 drone–drone collision", "drone_collision", rate),
             ("≥ 1 drone–obstacle collision", "obstacle_collision", rate),
+            ("… of the leader", "leader_obstacle", rate),
+            ("… of a worker", "worker_obstacle", rate),
             ("max deviation ≤ 0.20 m", "within_020", rate),
             ("diverged", "diverged", rate),
             ("drone–drone events per flight (mean over flights)", "collisions_drone", mean),

@@ -148,7 +148,11 @@ def test_cli_batch_writes_summary_and_resumes(tmp_path, monkeypatch):
     assert summ["any_collision"][0] == pytest.approx(hit / 3)
     table = (out / "batch.md").read_text()
     assert table.startswith("| quantity | as designed | 95 % interval |")
-    assert table.count("\n") == 2 + 14
+    assert table.count("\n") == 2 + 16
+    for who in ("leader", "workers"):
+        k = sum(r[f"obstacle_contact_{who}"] for r in recs)
+        key = "leader_obstacle" if who == "leader" else "worker_obstacle"
+        assert summ[key][0] == pytest.approx(k / 3)
     stamps = {p.name: p.stat().st_mtime_ns for p in out.glob("batch_design_*.json")}
     assert sorted(stamps) == ["batch_design_00000.json", "batch_design_00002.json"]
     from ds_jax.fleet import _sim
