@@ -212,16 +212,28 @@ def formation_slots_core(params: FleetParams, cfg: FleetConfig, leader: DroneObs
 # ------------------------------------------------------------------------ fleet step
 
 
+def formation_values(cfg: FleetConfig):
+    """Worker–leader distances of the two formations: ``(cruiser (W,), safe (W,))`` m."""
+    def norm(v):
+        return jnp.sqrt(jnp.sum(v * v, axis=-1))
+
+    return norm(cfg.vd_cruiser), norm(cfg.vd_safe)
+
+
+def distance_deviation(pos, values):
+    """| |p_i - p_0| - values_i | for the workers of ``pos (N, 3)``; ``values (W,)`` m."""
+    d = pos[1:] - pos[:1]
+    s = jnp.sum(d * d, axis=-1)
+    dist = jnp.where(s > 0, jnp.sqrt(jnp.where(s > 0, s, 1.0)), 0.0)
+    return jnp.abs(dist - values)
+
+
 def leader_wait_gain(cfg: FleetConfig, pos):
     """Factor of the leader's nominal command (``FleetConfig.leader_wait_m``): 1 while
-    every worker of ``pos (N, 3)`` is within d of its formation distance, falling linearly
-    to 0.25 at 2d; 1 when d = 0 (off)."""
+    every worker of ``pos (N, 3)`` is within d of its formation distance (``vd_cruiser``,
+    the flown formation), falling linearly to 0.25 at 2d; 1 when d = 0 (off)."""
     d = cfg.leader_wait_m
-    rel = pos[1:] - pos[:1]
-    s = jnp.sum(rel * rel, axis=-1)
-    dist = jnp.sqrt(jnp.where(s > 0, s, 1.0)) * (s > 0)
-    v = jnp.sum(cfg.vd_cruiser * cfg.vd_cruiser, axis=-1)
-    err = jnp.max(jnp.abs(dist - jnp.sqrt(jnp.where(v > 0, v, 1.0)) * (v > 0)))
+    err = jnp.max(distance_deviation(pos, formation_values(cfg)[0]))
     on = d > 0
     safe_d = jnp.where(on, d, 1.0)
     gain = jnp.maximum(0.25, 1.0 - jax.nn.relu(err - safe_d) / safe_d)

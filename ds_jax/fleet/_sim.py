@@ -96,7 +96,13 @@ from ._config import (
     float_dtype,
 )
 from ._control import SWITCHES, DroneObs, nearest_obstacle
-from ._formation import ORDERS, fleet_commands_core, safe_mode
+from ._formation import (
+    ORDERS,
+    distance_deviation,
+    fleet_commands_core,
+    formation_values,
+    safe_mode,
+)
 from ._quadrotor import (
     CONTACTS,
     FAR,
@@ -321,22 +327,6 @@ class _Carry(NamedTuple):
     mem_point: jax.Array  # (3,) m, world: the deviation FIS's remembered obstacle point
     mem_left: jax.Array  # () s left on the obstacle memory
     dev_angles: jax.Array  # (2,) deg, (δyaw, δpitch) applied in the previous period
-
-
-def formation_values(cfg: FleetConfig):
-    """Worker–leader distances of the two formations: ``(cruiser (W,), safe (W,))`` m."""
-    def norm(v):
-        return jnp.sqrt(jnp.sum(v * v, axis=-1))
-
-    return norm(cfg.vd_cruiser), norm(cfg.vd_safe)
-
-
-def distance_deviation(pos, values):
-    """| |p_i - p_0| - values_i | for the workers of ``pos (N, 3)``; ``values (W,)`` m."""
-    d = pos[1:] - pos[:1]
-    s = jnp.sum(d * d, axis=-1)
-    dist = jnp.where(s > 0, jnp.sqrt(jnp.where(s > 0, s, 1.0)), 0.0)
-    return jnp.abs(dist - values)
 
 
 def _deviation_step(cfg, transition_s, period, since, prev_safe, safe, pos):
