@@ -198,14 +198,11 @@ def _fis(params: FleetParams, field: str, inference: str, x):
     product evaluator; the self-preservation field's 6·F² vectors share one vx, ωz)."""
     ep = getattr(params, field)
     fn = _inference_fns(inference)[field]
-    if isinstance(x, tuple):
-        xs = tuple(jnp.clip(jnp.asarray(xi, v.range.dtype), v.range[0], v.range[1])
-                   for xi, v in zip(x, ep.inputs))
-        return fn(ep, xs) if getattr(fn, "takes_tuple", False) else fn(ep, jnp.stack(xs))
-    lo = jnp.stack([v.range[0] for v in ep.inputs])
-    hi = jnp.stack([v.range[1] for v in ep.inputs])
-    x = jnp.clip(jnp.asarray(x, lo.dtype), lo, hi)
-    return fn(ep, x)
+    if not isinstance(x, tuple):
+        x = tuple(jnp.asarray(x)[i] for i in range(len(ep.inputs)))
+    xs = tuple(jnp.clip(jnp.asarray(xi, v.range.dtype), v.range[0], v.range[1])
+               for xi, v in zip(x, ep.inputs))
+    return fn(ep, xs) if getattr(fn, "takes_tuple", False) else fn(ep, jnp.stack(xs))
 
 
 def leader_position_control(params, cfg, leader: DroneObs, goal, *, inference="product"):
