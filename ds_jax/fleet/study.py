@@ -259,7 +259,7 @@ def fly_once(setup, course, variant: str = "design", seed: int = 0, overrides=No
     from ._sim import cached_flight, metrics_dict
 
     fly = cached_flight(setup)
-    p, c, f = flight_settings(variant, overrides)
+    p, c, f = flight_settings(variant)
     t0 = time.perf_counter()
     flight = fly(jax.random.key(seed), p, c, course, f)
     jax.block_until_ready(flight)
@@ -340,10 +340,8 @@ BATCH_FIELDS = ("collisions", "collisions_drone", "collisions_obstacle", "floor_
 
 
 def batch(folder: pathlib.Path, quick: bool, variant: str = "design", progress=True,
-          n_courses: int | None = None, chunk: int | None = None, seed: int = 2021,
-          overrides: dict | None = None) -> dict:
-    """B random courses × seeds (one vmapped program per chunk; chunks cached).
-    ``overrides``: settings on top of the variant's (``flight_settings``)."""
+          n_courses: int | None = None, chunk: int | None = None, seed: int = 2021) -> dict:
+    """B random courses × seeds (one vmapped program per chunk; chunks cached)."""
     import jax
 
     from ._scene import random_course
@@ -354,7 +352,7 @@ def batch(folder: pathlib.Path, quick: bool, variant: str = "design", progress=T
     b = n_courses or (16 if quick else 1024)
     chunk = chunk or (b if gpu else min(b, 16 if quick else 64))
     fly = cached_flight(setup)
-    p, c, f = flight_settings(variant, overrides)
+    p, c, f = flight_settings(variant)
     f = f._replace(start_jitter=f.start_jitter * 0 + 0.1)
     keys = jax.random.split(jax.random.key(seed), 2 * b)
     ckeys, fkeys = keys[:b], keys[b:]
@@ -362,8 +360,6 @@ def batch(folder: pathlib.Path, quick: bool, variant: str = "design", progress=T
     records, wall, first = [], 0.0, None
     settings = {"setup": _setup_dict(setup), "variant": variant, "seed": seed, "b": b,
                 "chunk": chunk, "version": 2}
-    if overrides:
-        settings["overrides"] = dict(overrides)
     for lo in range(0, b, chunk):
         hi = min(b, lo + chunk)
 
