@@ -28,7 +28,7 @@ import argparse
 import json
 import pathlib
 
-from .._util import json_default, positive_float, positive_int
+from .._util import atomic_write, json_default, positive_float, positive_int
 
 
 def _rays(text: str):
@@ -160,6 +160,12 @@ def _setup(args):
                        log_positions=getattr(args, "fleet_handler", None) is cmd_fly)
 
 
+def _write_json(path, doc) -> None:
+    """``doc`` as JSON with NaN written as null (strict JSON readers), atomically."""
+    text = json.dumps(doc, indent=1, default=json_default).replace("NaN", "null") + "\n"
+    atomic_write(path, lambda fh: fh.write(text.encode("utf-8")))
+
+
 def cmd_fly(args) -> int:
     import jax
     import numpy as np
@@ -191,8 +197,7 @@ def cmd_fly(args) -> int:
     doc.update({"course": args.course, "seed": args.seed, "variant": args.variant,
                 "setup": study._setup_dict(setup), "start_jitter_m": jitter,
                 "thesis_max_deviation_m": study.THESIS["max_deviation_m"]})
-    (out / "metrics.json").write_text(json.dumps(doc, indent=1, default=json_default)
-                                      + "\n")
+    _write_json(out / "metrics.json", doc)
     np.savez_compressed(out / "log.npz", **log)
     cd = {"start": np.asarray(course.start), "goal": np.asarray(course.goal),
           "obstacles": course.obstacles}
@@ -237,8 +242,7 @@ def cmd_sweep(args) -> int:
               "first_avoid_s", "time_to_goal_s"):
         a = np.asarray(getattr(res, k), float)
         doc[k] = np.where(np.isfinite(a), a, np.nan).tolist()
-    (out / "sweep.json").write_text(json.dumps(doc, indent=1, default=json_default)
-                                    .replace("NaN", "null") + "\n")
+    _write_json(out / "sweep.json", doc)
     plot_heatmaps(res, out / "heatmaps.png", f"{b} random courses, {setup.mode}")
     print(out / "sweep.json")
     return 0
@@ -261,8 +265,7 @@ def cmd_batch(args) -> int:
         doc[v] = dict(bt, summary=summs[v])
         print(f"{v}: {bt['b']} courses, {bt['physics']} on {bt['device']}, "
               f"{bt['wall_s']:.1f} s flying (first chunk {bt['first_chunk_s']:.1f} s)")
-    (out / "batch.json").write_text(json.dumps(doc, indent=1, default=json_default)
-                                    .replace("NaN", "null") + "\n")
+    _write_json(out / "batch.json", doc)
     table = "\n".join(study.batch_table(summs)) + "\n"
     (out / "batch.md").write_text(table)
     print(table, end="")
