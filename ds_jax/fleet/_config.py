@@ -144,6 +144,15 @@ class FleetConfig(NamedTuple):
             drone must first correct its orientation angle"). 0 (default) is the thesis's
             literal single-input worker (§III-B), which drives forward at the speed of δe
             whatever the bearing and overshoots when its slot moves sideways.
+        worker_lookahead_m: () m. Look-ahead ℓ of the worker's heading (ours): the
+            worker turns towards the point ℓ ahead of its slot along the formation's
+            heading (the leader's yaw), while its speed (δe, the heading gate) still
+            refers to the slot itself. Aiming at the slot itself makes δa
+            hypersensitive near it (a 3 cm lateral offset 7 cm behind the slot is 23°), and
+            with the heading gate the worker stops and goes: on the thesis course its speed
+            swings between 0.1 and 0.55 m/s behind a leader cruising at 0.25 m/s. A
+            worker ahead of its slot waits, facing forward, instead of turning round.
+            0 (default): the thesis's bearing to the slot.
         leader_wait_m: () m. Formation feedback to the leader (ours): with e the largest
             worker–leader distance deviation |‖w − l‖ − ‖Vd‖| of the current positions,
             the leader's nominal command (vx, vy, vz, ωz; not its self-preservation
@@ -173,6 +182,7 @@ class FleetConfig(NamedTuple):
     tilt_weight: jax.Array  # () 1
     worker_align_radius: jax.Array  # () m
     worker_heading_gate: jax.Array  # () 1
+    worker_lookahead_m: jax.Array  # () m
     leader_wait_m: jax.Array  # () m
     max_vxy: jax.Array  # () m/s
     max_vz: jax.Array  # () m/s
@@ -214,6 +224,7 @@ def default_config(dtype=None) -> FleetConfig:
         tilt_weight=a(0.0),
         worker_align_radius=a(0.05),
         worker_heading_gate=a(0.0),
+        worker_lookahead_m=a(0.0),
         leader_wait_m=a(0.0),
         max_vxy=a(2.0),
         max_vz=a(4.0),
@@ -434,7 +445,8 @@ def check_config(cfg) -> FleetConfig:
                     "max_wz") and not np.all(arr > 0):
             raise ValueError(f"cfg.{name}: expected > 0, got {arr}")
         if name in ("switch_distance", "body_radius", "obstacle_radius", "safe_distance",
-                    "safe_lateral_min", "worker_align_radius", "leader_wait_m") and not np.all(
+                    "safe_lateral_min", "worker_align_radius", "worker_lookahead_m",
+                    "leader_wait_m") and not np.all(
                 arr >= 0):
             raise ValueError(f"cfg.{name}: expected >= 0, got {arr}")
         if name in ("avoid_yaw_weight", "sp_override", "tilt_weight",

@@ -287,16 +287,21 @@ def _worker_command(params, cfg, worker, slot, slot_yaw, inference):
     de = delta_e(worker.pos, slot)
     dz = delta_z(worker.pos, slot)
     yaw = worker.rpy[2]
-    d = slot - worker.pos
-    h2 = d[0] * d[0] + d[1] * d[1]
-    align = h2 < cfg.worker_align_radius * cfg.worker_align_radius
-    da = jnp.where(align, wrap_deg(jnp.rad2deg(slot_yaw - yaw)),
-                   delta_a(worker.pos, yaw, slot))
+
+    def bearing(target):  # Alg.1, or the slot yaw inside the align radius
+        d = target - worker.pos
+        align = d[0] * d[0] + d[1] * d[1] < cfg.worker_align_radius ** 2
+        return jnp.where(align, wrap_deg(jnp.rad2deg(slot_yaw - yaw)),
+                         delta_a(worker.pos, yaw, target))
+
+    da = bearing(slot)
+    ahead = jnp.stack([jnp.cos(slot_yaw), jnp.sin(slot_yaw), jnp.zeros_like(slot_yaw)])
+    da_turn = bearing(slot + cfg.worker_lookahead_m * ahead)
     vx = _fis(params, "worker_vx", inference, de[None])[0]
     gate = jnp.maximum(jnp.cos(jnp.deg2rad(da)), 0.0)
     vx = vx * ((1.0 - cfg.worker_heading_gate) + cfg.worker_heading_gate * gate)
     vz = _fis(params, "worker_vz", inference, dz[None])[0]
-    wz = _fis(params, "worker_wz", inference, da[None])[0]
+    wz = _fis(params, "worker_wz", inference, da_turn[None])[0]
     cmd = jnp.stack([vx, jnp.zeros_like(vx), vz, wz])
     return cmd, WorkerInfo(de, da, dz)
 

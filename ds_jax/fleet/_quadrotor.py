@@ -63,6 +63,17 @@ N_ROTORS = 4
 SPINS = (1.0, -1.0, 1.0, -1.0)
 
 
+def _import_mjx():
+    """``mujoco.mjx``, imported without its stdout chatter (mujoco-mjx 4.2 prints "Failed to
+    import warp" when the optional Warp backend is absent; we use the JAX backend)."""
+    import contextlib
+    import io
+
+    with contextlib.redirect_stdout(io.StringIO()):
+        from mujoco import mjx
+    return mjx
+
+
 # --------------------------------------------------------------------------- parameters
 
 
@@ -556,8 +567,8 @@ class FleetModel:
             raise ValueError(f"contacts: expected one of {CONTACTS}, got {contacts!r}")
         if contacts not in self._mjx:
             import mujoco
-            from mujoco import mjx
 
+            mjx = _import_mjx()
             m = mujoco.MjModel.from_xml_string(self.xml)
             m.dof_damping[:] = self.mj_model.dof_damping
             if contacts == "distance":
@@ -816,8 +827,7 @@ def make_step(mode: str, model: FleetModel, cfg: LowLevelConfig | None = None, *
     floor = model.floor
 
     if mode == "mjx":
-        from mujoco import mjx
-
+        mjx = _import_mjx()
         mx0 = model.mjx_model(contacts)
         with jax.numpy_rank_promotion("allow"):
             d0 = mjx.make_data(mx0)

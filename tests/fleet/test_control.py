@@ -320,6 +320,30 @@ def test_worker_align_radius():
     assert float(cmd[3]) == pytest.approx(0.0, abs=1e-12)
 
 
+def test_worker_lookahead():
+    # slot 0.5 m to the left (bearing 90 deg), formation heading +x, look-ahead 0.5 m: the
+    # worker turns towards (0.5, 0.5, 0) (bearing 45 deg), i.e. the same wz as a worker
+    # whose slot is there; vx (δe, gate) and the info still refer to the slot itself
+    slot = jnp.array([0.0, 0.5, 0.0])
+    cfg = C._replace(worker_lookahead_m=F(0.5))
+    cmd, info = WORKER(P, cfg, obs(), slot, F(0.0))
+    at45, _ = WORKER(P, C, obs(), jnp.array([0.5, 0.5, 0.0]), F(0.0))
+    assert float(cmd[3]) == pytest.approx(float(at45[3]), abs=1e-12)
+    assert 0.0 < float(cmd[3]) < float(WORKER(P, C, obs(), slot, F(0.0))[0][3])
+    assert float(cmd[0]) == pytest.approx(VX_A4, abs=1e-12)  # δe = 0.5 m (A4), no gate
+    assert float(info.da) == pytest.approx(90.0)
+    gated, _ = WORKER(P, cfg._replace(worker_heading_gate=F(1.0)), obs(), slot, F(0.0))
+    assert float(gated[0]) == pytest.approx(0.0, abs=1e-12)  # cos 90 deg = 0
+    # a worker 0.3 m ahead of its slot: without look-ahead it turns round (δa = 180 deg),
+    # with 0.5 m it keeps facing forward (the point 0.2 m ahead: δa = 0, no turn) and,
+    # gated, waits for the slot (vx = 0)
+    behind = jnp.array([-0.3, 0.0, 0.0])
+    turn, _ = WORKER(P, C._replace(worker_heading_gate=F(1.0)), obs(), behind, F(0.0))
+    assert abs(float(turn[3])) > 1.0
+    wait, _ = WORKER(P, cfg._replace(worker_heading_gate=F(1.0)), obs(), behind, F(0.0))
+    np.testing.assert_allclose(np.asarray(wait)[[0, 3]], [0.0, 0.0], atol=1e-12)
+
+
 def test_clip_command():
     got = fleet.clip_command(C, jnp.array([3.0, 4.0, 5.0, -6.0]))
     np.testing.assert_allclose(got, [1.2, 1.6, 4.0, -4.0], atol=1e-12)

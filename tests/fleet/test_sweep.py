@@ -128,6 +128,9 @@ def test_bad_axes():
     # the constraints are the configuration validators' own
     with pytest.raises(ValueError, match=r"leader_wait_m.*>= 0"):
         check_axes({"leader_wait_m": [0.1, -0.1]})
+    with pytest.raises(ValueError, match=r"worker_lookahead_m.*>= 0"):
+        check_axes({"worker_lookahead_m": [-0.1]})
+    assert check_axes({"worker_lookahead_m": [0.0, 0.1]})["worker_lookahead_m"][1] == 0.1
     with pytest.raises(ValueError, match=r"memory_s.*finite"):
         check_axes({"memory_s": [np.inf]})
     with pytest.raises(ValueError, match=r"cube_half.*> 0"):
