@@ -71,6 +71,12 @@ THESIS = {"max_deviation_m": 0.20, "collisions": 0}
 #:   ``FleetConfig``): the thesis's single-input worker drives at the speed of δe whatever
 #:   the bearing, so when its slot moves sideways it overshoots forwards. Kinematic, 44 × 36
 #:   sensor: max deviation 0.79 -> 0.41 m alone.
+#: * ``worker_lookahead_m`` 0.1 m — a worker turns towards the point 0.1 m ahead of its
+#:   slot (``FleetConfig``): aimed at the slot itself its heading is hypersensitive close
+#:   behind it and, with the gate, it stops and goes (0.1-0.55 m/s behind a 0.25 m/s
+#:   leader). Thesis course, 8 starts jittered by 0.1 m, 88 × 72 sensor, float64, max
+#:   deviation mean 0.295 -> 0.233 m in MJX (0.204 -> 0.180 m kinematic); 0.05 / 0.15 /
+#:   0.2 / 0.3 m gave 0.261 / 0.246 / 0.287 / 0.366 m in MJX.
 #: * ``deviation_rate_dps`` 6 °/s — the deviation angles move at most 6 °/s
 #:   (``FlightConfig``), so the slots swing along their circle round the leader instead of
 #:   jumping when the nearest obstacle changes (0.41 -> 0.17 m kinematic with the gate; MJX
@@ -79,7 +85,7 @@ THESIS = {"max_deviation_m": 0.20, "collisions": 0}
 #:   slide: with the workers close to the leader's track the design's cube (0.75 m) fired
 #:   on the neighbours and the 1 m/s slide itself threw the workers out of formation.
 TUNED = {"mf:leader_position.out0": 0.37, "mf:leader_position.out2": 0.08,
-         "worker_heading_gate": 1.0, "deviation_rate_dps": 6.0,
+         "worker_heading_gate": 1.0, "worker_lookahead_m": 0.1, "deviation_rate_dps": 6.0,
          "mf:worker_vx.in0": 0.6, "mf:worker_wz.in0": 0.6, "mf:deviation.out0": 0.3,
          "mf:deviation.out1": 0.3, "mf:deviation.in0": 1.5, "switch_distance": 1.5,
          "mf:obstacle_avoidance.out0": 0.5, "mf:obstacle_avoidance.out1": 0.5,
