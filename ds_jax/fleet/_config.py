@@ -150,7 +150,7 @@ class FleetConfig(NamedTuple):
             refers to the slot itself. Aiming at the slot itself makes δa
             hypersensitive near it (a 3 cm lateral offset 7 cm behind the slot is 23°), and
             with the heading gate the worker stops and goes: on the thesis course its speed
-            swings between 0.1 and 0.55 m/s behind a leader cruising at 0.25 m/s. A
+            swung between 0.07 and 0.55 m/s behind a leader cruising at 0.25 m/s. A
             worker ahead of its slot waits, facing forward, instead of turning round.
             0 (default): the thesis's bearing to the slot.
         leader_wait_m: () m. Formation feedback to the leader (ours): with e the largest

@@ -295,8 +295,8 @@ def _worker_command(params, cfg, worker, slot, slot_yaw, inference):
                          delta_a(worker.pos, yaw, target))
 
     da = bearing(slot)
-    ahead = jnp.stack([jnp.cos(slot_yaw), jnp.sin(slot_yaw), jnp.zeros_like(slot_yaw)])
-    da_turn = bearing(slot + cfg.worker_lookahead_m * ahead)
+    ahead = jnp.stack([cfg.worker_lookahead_m, 0.0, 0.0]).astype(slot.dtype)
+    da_turn = bearing(slot + heading_to_world(ahead, slot_yaw))
     vx = _fis(params, "worker_vx", inference, de[None])[0]
     gate = jnp.maximum(jnp.cos(jnp.deg2rad(da)), 0.0)
     vx = vx * ((1.0 - cfg.worker_heading_gate) + cfg.worker_heading_gate * gate)

@@ -73,7 +73,7 @@ THESIS = {"max_deviation_m": 0.20, "collisions": 0}
 #:   sensor: max deviation 0.79 -> 0.41 m alone.
 #: * ``worker_lookahead_m`` 0.1 m — a worker turns towards the point 0.1 m ahead of its
 #:   slot (``FleetConfig``): aimed at the slot itself its heading is hypersensitive close
-#:   behind it and, with the gate, it stops and goes (0.1-0.55 m/s behind a 0.25 m/s
+#:   behind it and, with the gate, it stops and goes (0.07-0.55 m/s behind a 0.25 m/s
 #:   leader). Thesis course, 8 starts jittered by 0.1 m, 88 × 72 sensor, float64, max
 #:   deviation mean 0.295 -> 0.233 m in MJX (0.204 -> 0.180 m kinematic); 0.05 / 0.15 /
 #:   0.2 / 0.3 m gave 0.261 / 0.246 / 0.287 / 0.366 m in MJX.
