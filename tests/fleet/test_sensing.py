@@ -26,6 +26,7 @@ from ds_jax.fleet._sensing import (
     omniscient_reading,
     sense_core,
     sensor_dirs,
+    smallest_k,
 )
 
 OBSTACLES_ONLY = np.array([0, 0, 1, 0, 0, 0], np.uint8)  # geom group 2
@@ -137,6 +138,24 @@ def test_nearest_cloud_points(mj, course):
     assert int(np.sum(np.asarray(ok2))) == len(allp)
     with pytest.raises(ValueError, match="m:"):
         nearest_cloud_points(scan, jnp.asarray(pos), 0)
+
+
+@pytest.mark.parametrize("n, m, tile, levels", [(1584, 32, 16, 81), (1584, 32, 16, 9),
+                                                 (1000, 7, 13, 52), (50, 16, 4, 4),
+                                                 (33, 33, 1, 3), (20, 5, 16, 3)])
+def test_smallest_k_is_a_stable_sort_prefix(n, m, tile, levels):
+    """Oracle: numpy's stable argsort (ties in index order), on values with many ties
+    (``levels`` distinct ones; at 81, equal values fall in tiles of different minima) and
+    inf entries (rays that hit nothing); n not a multiple of the tile, m = n, and too few
+    tiles (the plain top_k path) included."""
+    rng = np.random.default_rng(n + m)
+    v = rng.integers(0, levels, n).astype(np.float32)
+    v[rng.random(n) < 0.4] = np.inf
+    got = np.asarray(smallest_k(jnp.asarray(v), m, tile))
+    want = np.argsort(v, kind="stable")[:m]
+    fin = np.isfinite(v[want])
+    np.testing.assert_array_equal(got[fin], want[fin])
+    assert np.all(~np.isfinite(v[got[~fin]])) and np.all((got >= 0) & (got < n))
 
 
 def test_side_counts_single_column(mj, course):
