@@ -44,6 +44,54 @@ def tank_quick_dir(tmp_path_factory):
     return out
 
 
+def tiny_spatial_settings(monkeypatch):
+    """Shrinks the quick DeepSpatial study (two 2 s scenes at 96 × 72, a short office lap)
+    through ``monkeypatch``: tests/spatial/test_study.py and tests/test_reproduce.py read
+    the same tiny run (:func:`spatial_tiny_dir`)."""
+    from ds_jax.spatial import study
+
+    orig = study.settings
+
+    def tiny(quick):
+        cfg = orig(True)
+        cfg.update(n_scenes=2, duration_s=2.0, width=96, height=72, office_laps=1,
+                   office_fps=2.0, office_length=2.0, office_width=1.0, office_people=2,
+                   odometry_frames=4)
+        return cfg
+
+    monkeypatch.setattr(study, "settings", tiny)
+
+
+@pytest.fixture(scope="session")
+def spatial_tiny_dir(tmp_path_factory):
+    """A folder holding the tiny DeepSpatial study's cached parts (``spatial/*.json``),
+    computed once per session (:func:`tiny_spatial_settings`)."""
+    from ds_jax.spatial.study import spatial_study
+
+    out = tmp_path_factory.mktemp("spatial_tiny")
+    with pytest.MonkeyPatch.context() as m:
+        tiny_spatial_settings(m)
+        spatial_study(out, quick=True, progress=False)
+    return out
+
+
+# --------------------------------------------------------------------------- parallel workers
+# The suite runs on two pytest-xdist workers (pyproject addopts: -n 2 --dist loadgroup).
+# Each test module stays on one worker, so its module fixtures (compiled flights, studies)
+# are built once; the modules that read the session's shared study runs
+# (tank_quick_dir, spatial_tiny_dir) form one group, so those runs are built once too.
+SHARED_GROUPS = {"tests/test_reproduce.py": "studies", "tests/tank/test_study.py": "studies",
+                 "tests/spatial/test_study.py": "studies"}
+
+
+def pytest_collection_modifyitems(config, items):
+    if not config.pluginmanager.hasplugin("xdist"):
+        return
+    for item in items:
+        module = item.nodeid.split("::")[0]
+        item.add_marker(pytest.mark.xdist_group(SHARED_GROUPS.get(module, module)))
+
+
 # --------------------------------------------------------------------------- XLA memory maps
 # Every compiled XLA:CPU program holds a few memory mappings; the whole suite compiles
 # thousands of programs in one process, and past the kernel's vm.max_map_count (65,530 by

@@ -20,6 +20,7 @@ import pytest
 
 from ds_jax import reproduce
 from ds_jax.reproduce import Study
+from tests.conftest import tiny_spatial_settings
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -287,16 +288,7 @@ def _tiny_fleet(monkeypatch):
 def _tiny_spatial(monkeypatch):
     from ds_jax.spatial import study
 
-    orig = study.settings
-
-    def tiny(quick):
-        cfg = orig(True)
-        cfg.update(n_scenes=2, duration_s=2.0, width=96, height=72, office_laps=1,
-                   office_fps=2.0, office_length=2.0, office_width=1.0, office_people=2,
-                   odometry_frames=4)
-        return cfg
-
-    monkeypatch.setattr(study, "settings", tiny)
+    tiny_spatial_settings(monkeypatch)
 
     def forbid(m):
         m.setattr(study, "score", lambda *a, **k: pytest.fail("recomputed a scene"))
@@ -344,16 +336,21 @@ def test_every_study_with_rows_is_checked():
     assert set(TINY) == set(reproduce.names()) - {"fuzzy_controllers"}
 
 
+#: Studies whose run is shared with their own test module (session fixtures, conftest.py).
+SHARED_RUNS = {"tank": "tank_quick_dir", "spatial": "spatial_tiny_dir"}
+
+
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory, request):
     """``tiny_run(name)``: the folder of one tiny ``reproduce.run`` of study ``name``
-    (run once per module; the tank study starts from the session's cached quick run)."""
+    (run once per module; the tank and spatial studies start from the session's cached
+    runs)."""
     done = {}
 
     def get(name):
         if name not in done:
-            if name == "tank":
-                out = request.getfixturevalue("tank_quick_dir")
+            if name in SHARED_RUNS:
+                out = request.getfixturevalue(SHARED_RUNS[name])
             else:
                 out = tmp_path_factory.mktemp(f"reproduce_{name}")
             with pytest.MonkeyPatch.context() as m:

@@ -1,19 +1,27 @@
-"""The quick DeepSpatial study runs end to end, its rows are computed, and its cache is reused."""
+"""The DeepSpatial study runs end to end, its rows are computed, and its cache is reused.
+
+The study runs once per session at the tiny size that tests/test_reproduce.py uses too
+(``spatial_tiny_dir`` in tests/conftest.py); here it is called again on that folder, from
+its caches."""
 
 import math
 import re
-import time
 
 import pytest
 
 from ds_jax.spatial.study import THESIS, mean_ci, spatial_study
+from tests.conftest import tiny_spatial_settings
 
 
-@pytest.fixture(scope="module")
-def study(tmp_path_factory):
-    out = tmp_path_factory.mktemp("spatial_study")
-    md, rows = spatial_study(out, quick=True, progress=False)
-    return out, md, rows
+@pytest.fixture()
+def tiny(monkeypatch):
+    tiny_spatial_settings(monkeypatch)
+
+
+@pytest.fixture()
+def study(spatial_tiny_dir, tiny):
+    md, rows = spatial_study(spatial_tiny_dir, quick=True, progress=False)
+    return spatial_tiny_dir, md, rows
 
 
 def _numbers(text):
@@ -48,14 +56,15 @@ def test_tracker_vs_matcher_present(study):
     assert all(v <= 1.0 for v in mota + idf1) and all(0.0 <= v for v in idf1)
 
 
-def test_cache_reused(study):
+def test_cache_reused(study, monkeypatch):
+    from ds_jax.spatial import study as module
+
     out, _md, rows = study
     files = sorted((out / "spatial").glob("*.json"))
     assert files
     stamps = {f: f.stat().st_mtime_ns for f in files}
-    t0 = time.perf_counter()
+    monkeypatch.setattr(module, "score", lambda *a, **k: pytest.fail("recomputed a scene"))
     _md2, rows2 = spatial_study(out, quick=True, progress=False)
-    assert time.perf_counter() - t0 < 30.0
     assert rows2 == rows
     assert {f: f.stat().st_mtime_ns for f in files} == stamps
 
