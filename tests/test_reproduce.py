@@ -412,3 +412,13 @@ def test_fleet_rows_are_the_flights_metrics(tiny_run):
         assert col[0][1].split()[0] == "0" and int(col[0][2]) == m["collisions"]
         assert dev[0][1] == "≤ 0.20"
         assert float(dev[0][2]) == pytest.approx(m["max_distance_deviation_m"], abs=5e-4)
+    # the jittered-starts row: median and worst of the cached per-start records
+    starts = json.loads((out / "fleet" / "thesis_starts_tuned.json").read_text())["result"]
+    sd = [r["max_distance_deviation_m"] for r in starts["records"]]
+    assert len(sd) == starts["n"] == 8 and len(set(sd)) > 1  # the starts differ
+    row = [r for r in table if "jittered starts" in r[0]]
+    assert len(row) == 1
+    med, worst = (float(x) for x in re.findall(r"\d+\.\d+", row[0][2]))
+    assert med == pytest.approx(float(np.median(sd)), abs=5e-4)
+    assert worst == pytest.approx(max(sd), abs=5e-4)
+    assert row[0][3].startswith(f"{sum(x <= 0.2 for x in sd)} of 8 flights")

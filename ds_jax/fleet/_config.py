@@ -153,6 +153,11 @@ class FleetConfig(NamedTuple):
             swung between 0.07 and 0.55 m/s behind a leader cruising at 0.25 m/s. A
             worker ahead of its slot waits, facing forward, instead of turning round.
             0 (default): the thesis's bearing to the slot.
+        worker_lateral_gain: () 1/s. A lateral command for the workers (ours): vy = k ·
+            (the slot's lateral offset in the worker's heading frame, left > 0), clipped
+            to ±1 m/s (the worker vx universe), so a slot that moves sideways is followed
+            sideways instead of only by turning. 0 (default): the thesis's three
+            single-input workers (§III-B), which have no vy.
         leader_wait_m: () m. Formation feedback to the leader (ours): with e the largest
             worker–leader distance deviation |‖w − l‖ − ‖Vd‖| of the current positions,
             the leader's nominal command (vx, vy, vz, ωz; not its self-preservation
@@ -183,6 +188,7 @@ class FleetConfig(NamedTuple):
     worker_align_radius: jax.Array  # () m
     worker_heading_gate: jax.Array  # () 1
     worker_lookahead_m: jax.Array  # () m
+    worker_lateral_gain: jax.Array  # () 1/s
     leader_wait_m: jax.Array  # () m
     max_vxy: jax.Array  # () m/s
     max_vz: jax.Array  # () m/s
@@ -225,6 +231,7 @@ def default_config(dtype=None) -> FleetConfig:
         worker_align_radius=a(0.05),
         worker_heading_gate=a(0.0),
         worker_lookahead_m=a(0.0),
+        worker_lateral_gain=a(0.0),
         leader_wait_m=a(0.0),
         max_vxy=a(2.0),
         max_vz=a(4.0),
@@ -446,7 +453,7 @@ def check_config(cfg) -> FleetConfig:
             raise ValueError(f"cfg.{name}: expected > 0, got {arr}")
         if name in ("switch_distance", "body_radius", "obstacle_radius", "safe_distance",
                     "safe_lateral_min", "worker_align_radius", "worker_lookahead_m",
-                    "leader_wait_m") and not np.all(
+                    "worker_lateral_gain", "leader_wait_m") and not np.all(
                 arr >= 0):
             raise ValueError(f"cfg.{name}: expected >= 0, got {arr}")
         if name in ("avoid_yaw_weight", "sp_override", "tilt_weight",

@@ -5,7 +5,8 @@ flights), summarised as collision rates and formation errors (heatmaps).
 Swept quantities (:data:`AXES`; any number of them, their Cartesian product is the grid):
 
 - ``switch_distance``, ``cube_half``, ``escape_speed``, ``safe_distance``,
-  ``worker_heading_gate``, ``worker_lookahead_m``, ``leader_wait_m`` — fields of :class:`~ds_jax.fleet.FleetConfig`
+  ``worker_heading_gate``, ``worker_lookahead_m``, ``worker_lateral_gain``, ``leader_wait_m``
+  — fields of :class:`~ds_jax.fleet.FleetConfig`
   (metres, m/s, 1);
 - ``hold_s``, ``memory_s``, ``deviation_rate_dps`` — the safe-mode hold, the deviation
   FIS's obstacle memory (s) and the rate limit of the applied deviation angles (deg/s;
@@ -35,7 +36,8 @@ from ..fuzzy import KINDS
 from ._config import ENGINES, FleetConfig, FleetParams, _engines, float_dtype
 
 CONFIG_AXES = ("switch_distance", "cube_half", "escape_speed", "safe_distance",
-               "worker_heading_gate", "worker_lookahead_m", "leader_wait_m")
+               "worker_heading_gate", "worker_lookahead_m", "worker_lateral_gain",
+               "leader_wait_m")
 FLIGHT_AXES = ("hold_s", "memory_s", "deviation_rate_dps")
 AXES = CONFIG_AXES + FLIGHT_AXES + ("mf:<field>.<in|out><i>",)
 _MF = re.compile(r"^mf:([a-z_]+)\.(in|out)(\d+)$")

@@ -12,6 +12,9 @@ chunk by chunk):
   every 0.2 s), the distance deviation over time, and the metrics.
 * ``thesis_tuned``: the same flight with the settings of :data:`TUNED` (what we changed to
   bring the fleet closer to the thesis's result; reasons there).
+* ``thesis_starts_tuned``: the tuned flight from 8 starts jittered by 0.1 m, in one
+  vmapped call (:func:`thesis_starts`): the distribution of the maximum deviation, since
+  one flight's maximum is one sample.
 * ``batch``: B random courses (``random_course``) × seeds, B = 1024 (full) or 16 (quick):
   success rate, collision rates (drone–drone, drone–obstacle), formation-error
   percentiles and time to goal with 95 % intervals. MJX on a GPU; on a CPU the kinematic
@@ -77,6 +80,12 @@ THESIS = {"max_deviation_m": 0.20, "collisions": 0}
 #:   leader). Thesis course, 8 starts jittered by 0.1 m, 88 × 72 sensor, float64, max
 #:   deviation mean 0.295 -> 0.233 m in MJX (0.204 -> 0.180 m kinematic); 0.05 / 0.15 /
 #:   0.2 / 0.3 m gave 0.261 / 0.246 / 0.287 / 0.366 m in MJX.
+#: * ``worker_lateral_gain`` 0.5 /s — a worker also moves sideways, vy = 0.5 /s × its
+#:   slot's lateral offset (``FleetConfig``; the thesis's workers have no vy and must turn
+#:   to follow a slot that moves sideways). Thesis course, the same 8 jittered starts, MJX:
+#:   max deviation mean 0.233 -> 0.192 m (88 × 72 sensor; gain 1 / 2 / 3: 0.186 / 0.196 /
+#:   0.194 m) and, full SR4000, median 0.220 -> 0.190 m, worst 0.239 -> 0.212 m, 1 -> 6
+#:   of 8 flights ≤ 0.20 m (gain 1: median 0.199 m, 4 of 8).
 #: * ``deviation_rate_dps`` 6 °/s — the deviation angles move at most 6 °/s
 #:   (``FlightConfig``), so the slots swing along their circle round the leader instead of
 #:   jumping when the nearest obstacle changes (0.41 -> 0.17 m kinematic with the gate; MJX
@@ -85,7 +94,8 @@ THESIS = {"max_deviation_m": 0.20, "collisions": 0}
 #:   slide: with the workers close to the leader's track the design's cube (0.75 m) fired
 #:   on the neighbours and the 1 m/s slide itself threw the workers out of formation.
 TUNED = {"mf:leader_position.out0": 0.37, "mf:leader_position.out2": 0.08,
-         "worker_heading_gate": 1.0, "worker_lookahead_m": 0.1, "deviation_rate_dps": 6.0,
+         "worker_heading_gate": 1.0, "worker_lookahead_m": 0.1, "worker_lateral_gain": 0.5,
+         "deviation_rate_dps": 6.0,
          "mf:worker_vx.in0": 0.6, "mf:worker_wz.in0": 0.6, "mf:deviation.out0": 0.3,
          "mf:deviation.out1": 0.3, "mf:deviation.in0": 1.5, "switch_distance": 1.5,
          "mf:obstacle_avoidance.out0": 0.5, "mf:obstacle_avoidance.out1": 0.5,
@@ -300,6 +310,32 @@ def thesis_flight(folder: pathlib.Path, quick: bool, variant: str) -> dict:
             "flight_config": {k: float(v) for k, v in fcfg._asdict().items()}}
 
 
+def thesis_starts(folder: pathlib.Path, quick: bool, n: int = 8, seed: int = 7,
+                  jitter: float = 0.1) -> dict:
+    """The Fig.14 course flown with the tuned settings from ``n`` starts, each drone's
+    start coordinates moved by ``jitter · U(-1, 1)`` m (keys ``split(key(seed), n)``),
+    in one vmapped call: one flight's maximum deviation is one sample, this is its
+    distribution."""
+    import jax
+    import jax.numpy as jnp
+
+    from ._scene import thesis_course
+    from ._sim import cached_flight
+
+    setup = thesis_setup(quick)._replace(log_positions=False)
+    course = thesis_course(setup.capacity)
+    courses = jax.tree.map(lambda x: jnp.broadcast_to(x, (n, *jnp.shape(x))), course)
+    p, c, f = flight_settings("tuned")
+    f = f._replace(start_jitter=f.start_jitter * 0 + jitter)
+    t0 = time.perf_counter()
+    fl = cached_flight(setup).batch(jax.random.split(jax.random.key(seed), n), p, c,
+                                    courses, f)
+    jax.block_until_ready(fl)
+    return {"records": _records(fl, n), "n": n, "seed": seed,
+            "jitter_m": jitter, "setup": _setup_dict(setup),
+            "wall_s": time.perf_counter() - t0}
+
+
 def _figures_thesis(folder, variant, log, course, cfg):
     label = "as designed" if variant == "design" else "tuned (study.TUNED)"
     plot_paths(log, _course_dict(course), folder / f"fig14_paths_{variant}.png",
@@ -376,11 +412,7 @@ def batch(folder: pathlib.Path, quick: bool, variant: str = "design", progress=T
             fl = fly.batch(fkeys[idx], p, c, sub, f)
             jax.block_until_ready(fl)
             dt = time.perf_counter() - t0
-            md = {k: np.asarray(v) for k, v in fl.metrics._asdict().items()}
-            hit = np.asarray(fl.log.hit_obstacle)  # (chunk, samples, N): who touched
-            md["obstacle_contact_leader"] = hit[:, :, 0].any(axis=1)
-            md["obstacle_contact_workers"] = hit[:, :, 1:].any(axis=(1, 2))
-            return {"records": [_record(md, i) for i in range(hi - lo)], "wall_s": dt}
+            return {"records": _records(fl, hi - lo), "wall_s": dt}
 
         part = _cached(folder, f"batch_{variant}_{lo:05d}", settings, compute)
         records += part["records"]
@@ -391,6 +423,15 @@ def batch(folder: pathlib.Path, quick: bool, variant: str = "design", progress=T
     return {"records": records, "setup": _setup_dict(setup), "b": b, "chunk": chunk,
             "wall_s": wall, "first_chunk_s": first, "device": jax.default_backend(),
             "physics": setup.mode}
+
+
+def _records(fl, n: int) -> list[dict]:
+    """The first ``n`` flights of a batched ``Flight`` as :data:`BATCH_FIELDS` records."""
+    md = {k: np.asarray(v) for k, v in fl.metrics._asdict().items()}
+    hit = np.asarray(fl.log.hit_obstacle)  # (B, samples, N): who touched
+    md["obstacle_contact_leader"] = hit[:, :, 0].any(axis=1)
+    md["obstacle_contact_workers"] = hit[:, :, 1:].any(axis=(1, 2))
+    return [_record(md, i) for i in range(n)]
 
 
 def _record(md: dict, i: int) -> dict:
@@ -522,6 +563,12 @@ def fleet_study(outdir, quick: bool = False, progress: bool = True):
                                 lambda v=variant: thesis_flight(folder, quick, v))
         if not (folder / f"fig14_paths_{variant}.png").exists():
             runs[variant] = thesis_flight(folder, quick, variant)
+    if progress:
+        print("  fleet: thesis course, MJX, tuned, 8 jittered starts", flush=True)
+    starts = _cached(folder, "thesis_starts_tuned", s, lambda: thesis_starts(folder, quick))
+    sd = np.array([r["max_distance_deviation_m"] for r in starts["records"]])
+    s_ok = int(np.sum(sd <= THESIS["max_deviation_m"]))
+    s_col = sum(r["collisions"] > 0 for r in starts["records"])
     bts = {v: batch(folder, quick, v, progress) for v in ("design", "tuned")}
     summs = {v: batch_summary(bt["records"]) for v, bt in bts.items()}
 
@@ -543,6 +590,11 @@ def fleet_study(outdir, quick: bool = False, progress: bool = True):
              "≤ 0.20", f"{m['max_distance_deviation_all_m']:.3f}",
              "every control period, transitions included"),
         ]
+    rows.append(((f"ch.4 §IV Fig.15 max deviation over {starts['n']} jittered starts "
+                 "(tuned) [m]"), "≤ 0.20 (one run)",
+                 f"median {np.median(sd):.3f}, worst {sd.max():.3f}",
+                 (f"{s_ok} of {starts['n']} flights ≤ 0.20 m; flights with a collision "
+                  f"{s_col} of {starts['n']}; starts jittered by {starts['jitter_m']:g} m")))
     for v, summ in summs.items():
         bt, label = bts[v], "as designed" if v == "design" else "tuned"
         rows += [
@@ -611,6 +663,20 @@ def fleet_study(outdir, quick: bool = False, progress: bool = True):
             + f"; safe mode {m['safe_time_s']:.1f} s, leader avoiding "
             f"{m['avoid_time_s']:.1f} s.", "",
         ]
+    ss = starts["setup"]
+    md += [
+        f"### The Fig.14-like course, tuned, from {starts['n']} jittered starts", "",
+        (f"One flight's maximum is one sample: the same course and settings flown from "
+         f"{starts['n']} starts, each drone's start coordinates moved by "
+         f"{starts['jitter_m']:g} · U(-1, 1) m (keys `split(key({starts['seed']}), "
+         f"{starts['n']})`), in one vmapped call ({starts['wall_s']:.0f} s incl. "
+         f"compilation; sensor {ss['sensor']['n_h']} × {ss['sensor']['n_v']} rays)."), "",
+        ("| | median | mean | worst | flights ≤ 0.20 m | flights with a collision | "
+        "p95 (mean) |"), "|---|---|---|---|---|---|---|",
+        (f"| max deviation, outside transitions [m] | {np.median(sd):.3f} | {sd.mean():.3f} "
+         f"| {sd.max():.3f} | {s_ok} / {starts['n']} | {s_col} / {starts['n']} | "
+         f"{np.mean([r['deviation_p95_m'] for r in starts['records']]):.3f} |"), "",
+        "Per start [m]: " + ", ".join(f"{x:.3f}" for x in sd) + ".", ""]
     bd, bt = bts["design"], bts["tuned"]
     md += [
         f"### Batch: {summs['design']['n']} random courses × seeds", "",

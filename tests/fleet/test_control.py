@@ -344,6 +344,24 @@ def test_worker_lookahead():
     np.testing.assert_allclose(np.asarray(wait)[[0, 3]], [0.0, 0.0], atol=1e-12)
 
 
+def test_worker_lateral_gain():
+    # the thesis worker has no vy; with gain k the slot's lateral offset in the worker's
+    # heading frame (left > 0) gives vy = k · offset, clipped to ±1 m/s; a worker facing
+    # +y (yaw 90 deg) sees a slot at world (+0.3, 0) as 0.3 m to its right
+    slot = jnp.array([0.2, 0.3, 0.0])
+    assert float(WORKER(P, C, obs(), slot, F(0.0))[0][1]) == 0.0
+    cfg = C._replace(worker_lateral_gain=F(2.0))
+    cmd, _ = WORKER(P, cfg, obs(), slot, F(0.0))
+    assert float(cmd[1]) == pytest.approx(0.6, abs=1e-12)
+    base, _ = WORKER(P, C, obs(), slot, F(0.0))
+    np.testing.assert_array_equal(np.asarray(cmd)[[0, 2, 3]], np.asarray(base)[[0, 2, 3]])
+    turned = obs(yaw=np.pi / 2)
+    cmd, _ = WORKER(P, cfg, turned, jnp.array([0.3, 0.0, 0.0]), F(0.0))
+    assert float(cmd[1]) == pytest.approx(-0.6, abs=1e-12)
+    far, _ = WORKER(P, cfg, obs(), jnp.array([0.0, -5.0, 0.0]), F(0.0))
+    assert float(far[1]) == -1.0
+
+
 def test_clip_command():
     got = fleet.clip_command(C, jnp.array([3.0, 4.0, 5.0, -6.0]))
     np.testing.assert_allclose(got, [1.2, 1.6, 4.0, -4.0], atol=1e-12)

@@ -12,7 +12,7 @@ import json
 import numpy as np
 import pytest
 
-from ds_jax.fleet import _cli, study
+from ds_jax.fleet import _cli, _sim, study
 from ds_jax.fleet._sim import FlightSetup
 
 TINY = FlightSetup(mode="kinematic", dt=0.01, substeps=5, horizon_s=1.0, n_face=1,
@@ -40,6 +40,11 @@ def test_distance_families():
                                                                  "middle": 13.0, "left": 14.0}
 
 
+class _NoFlying:
+    def batch(self, *a, **k):
+        pytest.fail("recomputed a batched flight")
+
+
 def test_fleet_study_quick_and_cached(tmp_path, monkeypatch):
     monkeypatch.setattr(study, "thesis_setup", lambda quick: TINY)
     monkeypatch.setattr(study, "batch_setup", lambda quick, gpu, variant="design": TINY._replace(
@@ -49,12 +54,14 @@ def test_fleet_study_quick_and_cached(tmp_path, monkeypatch):
                         orig(folder, quick, variant, progress, n_courses=3, chunk=2))
     md, rows = study.fleet_study(tmp_path, quick=True, progress=False)
     assert "## Quadral-fuzzy fleet (ch.4)" in md and "Batch: 3 random courses" in md
-    assert len(rows) == 10 and all(len(r) == 4 for r in rows)
-    assert [r[0].split(":")[0] for r in rows[6:]] == ["ch.4 batch (as designed)"] * 2 + [
+    assert len(rows) == 11 and all(len(r) == 4 for r in rows)
+    assert "8 jittered starts (tuned)" in rows[6][0] and "jittered starts" in md
+    assert [r[0].split(":")[0] for r in rows[7:]] == ["ch.4 batch (as designed)"] * 2 + [
         "ch.4 batch (tuned)"] * 2
     assert rows[1][1] == rows[2][1] == "≤ 0.20" and "no exclusion" in rows[2][0]
     folder = tmp_path / "fleet"
-    for f in ("thesis_design.json", "thesis_tuned.json", "batch_design_00000.json",
+    for f in ("thesis_design.json", "thesis_tuned.json", "thesis_starts_tuned.json",
+              "batch_design_00000.json",
               "batch_design_00002.json", "batch_tuned_00002.json", "fig14_paths_design.png",
               "fig15_distances_tuned.png", "deviation_design.png", "thesis_design_log.npz"):
         assert (folder / f).exists(), f
@@ -65,6 +72,7 @@ def test_fleet_study_quick_and_cached(tmp_path, monkeypatch):
     # second call: everything from the caches (flying would fail now)
     stamps = {p.name: p.stat().st_mtime_ns for p in folder.glob("*.json")}
     monkeypatch.setattr(study, "fly_once", lambda *a, **k: pytest.fail("recomputed"))
+    monkeypatch.setattr(_sim, "cached_flight", lambda setup: _NoFlying())
     md2, rows2 = study.fleet_study(tmp_path, quick=True, progress=False)
     assert rows2 == rows and md2 == md
     assert stamps == {p.name: p.stat().st_mtime_ns for p in folder.glob("*.json")}

@@ -131,6 +131,8 @@ def test_bad_axes():
     with pytest.raises(ValueError, match=r"worker_lookahead_m.*>= 0"):
         check_axes({"worker_lookahead_m": [-0.1]})
     assert check_axes({"worker_lookahead_m": [0.0, 0.1]})["worker_lookahead_m"][1] == 0.1
+    with pytest.raises(ValueError, match=r"worker_lateral_gain.*>= 0"):
+        check_axes({"worker_lateral_gain": [-1.0]})
     with pytest.raises(ValueError, match=r"memory_s.*finite"):
         check_axes({"memory_s": [np.inf]})
     with pytest.raises(ValueError, match=r"cube_half.*> 0"):
