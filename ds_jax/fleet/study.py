@@ -288,11 +288,12 @@ def thesis_setup(quick: bool):
     from ._sensing import SR4000
     from ._sim import FlightSetup
 
-    # 260 s: the tuned leader cruises at 0.25 m/s and reaches the goal after ~200 s
-    if quick:  # decimated sensor, coarser Pv field: the same loop, cheaper to compile/run
-        return FlightSetup(mode="mjx", horizon_s=260.0, n_face=4,
-                           sensor=SR4000._replace(n_h=88, n_v=72))
-    return FlightSetup(mode="mjx", horizon_s=260.0)
+    # 260 s: the tuned leader cruises at 0.25 m/s and reaches the goal after ~200 s. The
+    # full SR4000 and Pv field in both modes (until 2026-12-21 the quick study flew an
+    # 88 x 72 sensor): the thesis's result is about its sensor, and the tuned flight takes
+    # 33 s on the 2-core CPU (`ds-jax fleet fly`, compilation included).
+    del quick
+    return FlightSetup(mode="mjx", horizon_s=260.0, sensor=SR4000)
 
 
 def thesis_flight(folder: pathlib.Path, quick: bool, variant: str) -> dict:
