@@ -229,11 +229,13 @@ def smallest_k(values, m: int, tile: int = 16):
     holds one of the m smallest entries has its minimum ≤ τ; each such tile's minimum is a
     distinct entry ≤ τ, so there are at most m of them, and the m tiles with the smallest
     minima include them all. The m smallest entries are therefore among those m · ``tile``
-    candidates, gathered in index order so that ties resolve as in one ``top_k``. Two small ``top_k``s (over n / tile
-    minima, then over the candidates) replace one over n: on an H200 at 1,024 leaders of
-    25,344 rays, 0.29 ms instead of 2.2 ms. Padding (n not a multiple of ``tile``) is
-    ``inf``; an index past n is clipped to n - 1, which only happens when fewer than m
-    entries are finite, so callers mask by finiteness (:func:`nearest_cloud_points` does).
+    candidates, gathered in index order so that ties resolve as in one ``top_k``.
+
+    Two small ``top_k``s (over the n / tile minima, then over the candidates) replace one
+    over n, which XLA sorts on a GPU: on an H100, 1,024 leaders × 25,344 rays, 0.47 ms
+    instead of 2.18 ms. Padding (n not a multiple of ``tile``) is ``inf``; an index past n
+    is clipped to n - 1, which only happens when fewer than m entries are finite, so
+    callers mask by finiteness (:func:`nearest_cloud_points` does).
     """
     n = values.shape[0]
     n_tiles = -(-n // tile)

@@ -311,8 +311,7 @@ def thesis_flight(folder: pathlib.Path, quick: bool, variant: str) -> dict:
             "flight_config": {k: float(v) for k, v in fcfg._asdict().items()}}
 
 
-def thesis_starts(folder: pathlib.Path, quick: bool, n: int = 8, seed: int = 7,
-                  jitter: float = 0.1) -> dict:
+def thesis_starts(quick: bool, n: int = 8, seed: int = 7, jitter: float = 0.1) -> dict:
     """The Fig.14 course flown with the tuned settings from ``n`` starts, each drone's
     start coordinates moved by ``jitter · U(-1, 1)`` m (keys ``split(key(seed), n)``),
     in one vmapped call: one flight's maximum deviation is one sample, this is its
@@ -566,7 +565,7 @@ def fleet_study(outdir, quick: bool = False, progress: bool = True):
             runs[variant] = thesis_flight(folder, quick, variant)
     if progress:
         print("  fleet: thesis course, MJX, tuned, 8 jittered starts", flush=True)
-    starts = _cached(folder, "thesis_starts_tuned", s, lambda: thesis_starts(folder, quick))
+    starts = _cached(folder, "thesis_starts_tuned", s, lambda: thesis_starts(quick))
     sd = np.array([r["max_distance_deviation_m"] for r in starts["records"]])
     s_ok = int(np.sum(sd <= THESIS["max_deviation_m"]))
     s_col = sum(r["collisions"] > 0 for r in starts["records"])
