@@ -265,7 +265,7 @@ def _tiny_fleet(monkeypatch):
 
     tiny = FlightSetup(mode="kinematic", dt=0.01, substeps=5, horizon_s=2.0, n_face=1,
                        sensing="omniscient")
-    monkeypatch.setattr(study, "thesis_setup", lambda quick: tiny)
+    monkeypatch.setattr(study, "thesis_setup", lambda: tiny)
     monkeypatch.setattr(study, "batch_setup",
                         lambda quick, gpu, variant="design": tiny._replace(log_positions=False))
     orig = study.batch

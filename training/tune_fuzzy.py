@@ -111,7 +111,7 @@ def main(argv=None) -> int:
            "grad_norms": res.grad_norms, "setup": study._setup_dict(setup),
            "wall_s": time.time() - t0}
     if not a.no_confirm:
-        mjx = study.thesis_setup(quick=True)
+        mjx = study.thesis_setup()
         course = fleet.thesis_course(mjx.capacity)
         p1, c1, f1 = tuned_settings(params, cfg, fcfg, res)
         doc["mjx_design"] = confirm(mjx, params, cfg, course, fcfg)

@@ -302,8 +302,7 @@ def _worker_command(params, cfg, worker, slot, slot_yaw, inference):
     vx = vx * ((1.0 - cfg.worker_heading_gate) + cfg.worker_heading_gate * gate)
     vz = _fis(params, "worker_vz", inference, dz[None])[0]
     wz = _fis(params, "worker_wz", inference, da_turn[None])[0]
-    d = slot - worker.pos
-    lateral = -jnp.sin(yaw) * d[0] + jnp.cos(yaw) * d[1]
+    lateral = world_to_heading(slot - worker.pos, yaw)[1]
     vy = jnp.clip(cfg.worker_lateral_gain * lateral, -1.0, 1.0)
     cmd = jnp.stack([vx, vy, vz, wz])
     return cmd, WorkerInfo(de, da, dz)

@@ -284,23 +284,23 @@ def fly_once(setup, course, variant: str = "design", seed: int = 0, overrides=No
     return metrics_dict(flight.metrics), log, first, c
 
 
-def thesis_setup(quick: bool):
+def thesis_setup():
     from ._sensing import SR4000
     from ._sim import FlightSetup
 
     # 260 s: the tuned leader cruises at 0.25 m/s and reaches the goal after ~200 s. The
     # full SR4000 and Pv field in both modes (until 2026-12-21 the quick study flew an
     # 88 x 72 sensor): the thesis's result is about its sensor, and the tuned flight takes
-    # 33 s on the 2-core CPU (`ds-jax fleet fly`, compilation included).
-    del quick
+    # 33 s on the 2-core CPU (`ds-jax fleet fly`, compilation included). The same for the
+    # quick and the full study, which therefore share these flights' caches.
     return FlightSetup(mode="mjx", horizon_s=260.0, sensor=SR4000)
 
 
-def thesis_flight(folder: pathlib.Path, quick: bool, variant: str) -> dict:
+def thesis_flight(folder: pathlib.Path, variant: str) -> dict:
     """The Fig.14 course in MJX mode; writes the figures and the log (npz)."""
     from ._scene import thesis_course
 
-    setup = thesis_setup(quick)
+    setup = thesis_setup()
     course = thesis_course(setup.capacity)
     metrics, log, first, cfg = fly_once(setup, course, variant)
     np.savez_compressed(folder / f"thesis_{variant}_log.npz", **log)
@@ -311,7 +311,7 @@ def thesis_flight(folder: pathlib.Path, quick: bool, variant: str) -> dict:
             "flight_config": {k: float(v) for k, v in fcfg._asdict().items()}}
 
 
-def thesis_starts(quick: bool, n: int = 8, seed: int = 7, jitter: float = 0.1) -> dict:
+def thesis_starts(n: int = 8, seed: int = 7, jitter: float = 0.1) -> dict:
     """The Fig.14 course flown with the tuned settings from ``n`` starts, each drone's
     start coordinates moved by ``jitter · U(-1, 1)`` m (keys ``split(key(seed), n)``),
     in one vmapped call: one flight's maximum deviation is one sample, this is its
@@ -322,7 +322,7 @@ def thesis_starts(quick: bool, n: int = 8, seed: int = 7, jitter: float = 0.1) -
     from ._scene import thesis_course
     from ._sim import cached_flight
 
-    setup = thesis_setup(quick)._replace(log_positions=False)
+    setup = thesis_setup()._replace(log_positions=False)
     course = thesis_course(setup.capacity)
     courses = jax.tree.map(lambda x: jnp.broadcast_to(x, (n, *jnp.shape(x))), course)
     p, c, f = flight_settings("tuned")
@@ -554,18 +554,18 @@ def fleet_study(outdir, quick: bool = False, progress: bool = True):
     jax.config.update("jax_enable_x64", True)
     folder = pathlib.Path(outdir) / "fleet"
     folder.mkdir(parents=True, exist_ok=True)
-    s = {"quick": quick, "version": 3, "tuned": TUNED}
+    s = {"setup": _setup_dict(thesis_setup()), "version": 3, "tuned": TUNED}
     runs = {}
     for variant in ("design", "tuned"):
         if progress:
             print(f"  fleet: thesis course, MJX, {variant}", flush=True)
         runs[variant] = _cached(folder, f"thesis_{variant}", s,
-                                lambda v=variant: thesis_flight(folder, quick, v))
+                                lambda v=variant: thesis_flight(folder, v))
         if not (folder / f"fig14_paths_{variant}.png").exists():
-            runs[variant] = thesis_flight(folder, quick, variant)
+            runs[variant] = thesis_flight(folder, variant)
     if progress:
         print("  fleet: thesis course, MJX, tuned, 8 jittered starts", flush=True)
-    starts = _cached(folder, "thesis_starts_tuned", s, lambda: thesis_starts(quick))
+    starts = _cached(folder, "thesis_starts_tuned", s, thesis_starts)
     sd = np.array([r["max_distance_deviation_m"] for r in starts["records"]])
     s_ok = int(np.sum(sd <= THESIS["max_deviation_m"]))
     s_col = sum(r["collisions"] > 0 for r in starts["records"])

@@ -46,7 +46,7 @@ class _NoFlying:
 
 
 def test_fleet_study_quick_and_cached(tmp_path, monkeypatch):
-    monkeypatch.setattr(study, "thesis_setup", lambda quick: TINY)
+    monkeypatch.setattr(study, "thesis_setup", lambda: TINY)
     monkeypatch.setattr(study, "batch_setup", lambda quick, gpu, variant="design": TINY._replace(
         log_positions=False))
     orig = study.batch
