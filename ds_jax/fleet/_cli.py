@@ -136,12 +136,12 @@ def add_parsers(subparsers) -> None:
 
 def add_sweep_args(s: argparse.ArgumentParser) -> None:
     """The arguments of ``sweep`` (shared with ``training/sweep_fuzzy.py``)."""
+    from ._sweep import AXES
+
     s.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
     s.add_argument("--axis", type=_axis, action="append", metavar="NAME=V1,V2,...",
-                   help="a swept quantity and its values (repeat; names: switch_distance, "
-                        "cube_half, escape_speed, safe_distance, hold_s, memory_s, "
-                        "mf:<engine>.<in|out><i>). Default: switch_distance=1.5,2,2.5 and "
-                        "mf:deviation.out0=0.3,0.6,1")
+                   help=f"a swept quantity and its values (repeat; names: {', '.join(AXES)}). "
+                        "Default: switch_distance=1.5,2,2.5 and mf:deviation.out0=0.3,0.6,1")
     s.add_argument("--courses", type=positive_int, default=8, metavar="B",
                    help="random courses per grid point (default: %(default)s)")
     s.add_argument("--seed", type=int, default=0, metavar="S", help="(default: %(default)s)")
