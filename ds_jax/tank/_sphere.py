@@ -33,7 +33,15 @@ Methods
 Everything in the core is written for ONE point set ``points (N, 3)``, ``weights (N,)``,
 ``mask (N,) bool`` (False = padding) and is ``jax.vmap``-able over padded batches; input
 checks happen in :func:`fit_sphere` / :func:`fit_sphere_batch` before anything is traced.
-All fits run on points centred on their weighted centroid and scaled to unit RMS radius.
+
+Numerics: :func:`fit_sphere` / :func:`fit_sphere_batch` divide the weights by their largest
+valid value and move the points, on the host in float64, to a frame centred on their weighted
+mean and scaled by their median distance from it (exact power-of-two pre-scaling first), so
+the jitted fit sees an O(1) problem in float32 as in float64; the result is mapped back in
+float64 and refused (``ValueError``) unless finite. Sets are padded to :func:`bucket_size`
+rows, so sizes within a bucket share a compiled program. Inside the core every fit runs on
+points centred on their weighted centroid (summed relative to the first valid point) and
+scaled to unit RMS radius.
 """
 
 from __future__ import annotations
@@ -63,13 +71,25 @@ class SphereFit(NamedTuple):
 
 
 def _normalise(points, w):
-    """Weighted centroid ``m``, scale ``s`` and ``q = (p - m) / s`` (zero where w == 0)."""
+    """Weighted centroid ``m``, scale ``s`` and ``q = (p - m) / s`` (zero where w == 0).
+
+    ``points (N, 3)``, ``w (N,)`` non-negative (any scale). The centroid is taken relative to
+    the first valid point (the sum then holds differences, not coordinates far from the
+    origin) and ``s`` is the weighted RMS radius, computed on ``d / max|d|`` so that squares
+    of huge or tiny coordinates neither overflow nor underflow.
+    """
+    valid = w > 0
     wsum = jnp.sum(w)
-    m = jnp.sum(w[:, None] * points, axis=0) / wsum
-    d = jnp.where(w[:, None] > 0, points - m[None, :], 0.0)
-    s = jnp.sqrt(jnp.sum(w * jnp.sum(d * d, axis=1)) / wsum)
+    ref = points[jnp.argmax(valid)]
+    d0 = jnp.where(valid[:, None], points - ref[None, :], 0.0)
+    dm = jnp.sum(w[:, None] * d0, axis=0) / wsum
+    d = jnp.where(valid[:, None], d0 - dm[None, :], 0.0)
+    amax = jnp.max(jnp.abs(d))
+    amax = jnp.where(amax > 0, amax, 1.0)
+    e = d / amax
+    s = amax * jnp.sqrt(jnp.sum(w * jnp.sum(e * e, axis=1)) / wsum)
     s = jnp.where(s > 0, s, 1.0)
-    return d / s, m, s
+    return d / s, ref + dm, s
 
 
 def _residuals(q, c, r):
@@ -228,8 +248,10 @@ def _robust_q(q, w, key, threshold, n_hypotheses, rounds, quantile, n_score=1024
     draws = jax.random.randint(k_draw, (n_hypotheses, 4), 0, n_valid)
     pick = jnp.searchsorted(cv, draws + 1, side="left")
     cs, rs, oks = jax.vmap(_sphere4)(q[pick])  # (H, 3), (H,), (H,)
-    # hypotheses are scored on a random subset (with replacement) of n_score valid points
-    n_sub = min(q.shape[0], n_score)
+    # hypotheses are scored on a random subset (with replacement) of n_score valid points;
+    # n_score does not depend on N, so padding a set (more mask-False rows) leaves every
+    # random draw, and so the fit, unchanged
+    n_sub = n_score
     sub = jnp.searchsorted(cv, jax.random.randint(k_sub, (n_sub,), 0, n_valid) + 1,
                            side="left")
     qs = q[sub]
@@ -250,7 +272,11 @@ def _robust_q(q, w, key, threshold, n_hypotheses, rounds, quantile, n_score=1024
     # scale of the best hypothesis from its least-quantile residual: |N(0, σ)| has its
     # q-quantile at σ·Φ⁻¹((1 + q) / 2)
     z_q = statistics.NormalDist().inv_cdf(0.5 * (1.0 + quantile))
-    sigma0 = jnp.maximum(qk[best] / z_q, 1e-12)
+    # σ never below the rounding of residuals in the compute dtype (~|q - c| · eps): on
+    # noise-free float32 data a smaller σ would keep only the points whose residual rounds
+    # to exactly 0
+    sig_min = jnp.maximum(1e-12, 16.0 * jnp.finfo(q.dtype).eps * jnp.maximum(1.0, r0))
+    sigma0 = jnp.maximum(qk[best] / z_q, sig_min)
     if threshold is not None:
         sigma0 = jnp.asarray(threshold / k_sigma, q.dtype)
     inl0 = valid & (jnp.abs(res0) <= k_sigma * sigma0)
@@ -267,8 +293,8 @@ def _robust_q(q, w, key, threshold, n_hypotheses, rounds, quantile, n_score=1024
         c, r, sigma = carry
         res, d, dist = _residuals(q, c, r)
         if threshold is None:
-            sigma = _one_sided_scale(res, valid & (jnp.abs(res) <= k_sigma * sigma), k_sigma,
-                                     sigma)
+            sigma = jnp.maximum(_one_sided_scale(res, valid & (jnp.abs(res) <= k_sigma * sigma),
+                                                 k_sigma, sigma), sig_min)
         z = res / sigma
         # one-sided background level per ring, per unit z and per inlier: counts at
         # lo < -z <= hi (inside the wall) minus the mirrored Gaussian tail at lo < z <= hi
@@ -332,20 +358,37 @@ def _one_sided_scale(res, band, k, sigma_prev):
 # ------------------------------------------------------------------------------ core
 
 
-@functools.partial(
-    jax.jit, static_argnames=("method", "threshold", "n_hypotheses", "rounds", "quantile")
-)
+@functools.partial(jax.jit, static_argnames=("method", "n_hypotheses", "rounds", "quantile"))
 def fit_sphere_core(points, weights, mask, key, *, method="robust", threshold=None,
                     n_hypotheses=256, rounds=5, quantile=0.25):
     """Jitted fit of ONE padded point set; ``jax.vmap`` over leading axes for batches.
 
-    ``points (N, 3)``, ``weights (N,)`` non-negative, ``mask (N,) bool`` (False = padding),
-    ``key`` a ``jax.random`` key (used by ``"robust"`` only). No input checks: use
-    :func:`fit_sphere` for validated calls. ``threshold`` (static, metres) fixes the
-    RANSAC inlier band; ``None`` estimates it as 3·1.4826·median|residual| of the inliers.
+    No input checks and no host-side normalisation: use :func:`fit_sphere` for validated
+    calls. The core computes in the dtype it is given (float32 unless ``jax_enable_x64``),
+    so coordinates must be representable to well below the noise in that dtype: pass
+    points relative to a nearby origin (float32 has 24 bits: 4e6 m is resolved to 0.25 m).
+    :func:`fit_sphere` and :func:`fit_sphere_batch` centre and scale on the host in float64
+    first and are exact far from the origin.
+
+    Args:
+      points: (N, 3) [m]; rows where ``mask`` is False may hold anything finite.
+      weights: (N,) non-negative, any scale (divided by their valid maximum here).
+      mask: (N,) bool, False = padding.
+      key: a ``jax.random`` key (used by ``"robust"`` only; ``None`` for the others).
+      method: one of :data:`METHODS` (static).
+      threshold: ``None`` or a scalar [m], traced (no recompile per value): fixes the
+        RANSAC inlier band; ``None`` (static choice) estimates it from the residuals.
+      n_hypotheses, rounds: RANSAC samples and reweighting rounds (static ints).
+      quantile: least-quantile score of the hypotheses (static).
+
+    Returns:
+      :class:`SphereFit` of jax arrays: center (3,), radius (), rms (), inliers (N,) bool.
+      The result is NaN when the set is degenerate (callers inside a trace should check).
     """
     points = jnp.asarray(points)
     w = jnp.where(mask, jnp.asarray(weights, points.dtype), 0.0)
+    wmax = jnp.max(w)
+    w = w / jnp.where(wmax > 0, wmax, 1.0)
     q, m, s = _normalise(points, w)
     inl = w > 0
     if method == "kasa":
@@ -355,27 +398,119 @@ def fit_sphere_core(points, weights, mask, key, *, method="robust", threshold=No
     elif method == "geometric":
         c, r = _geometric_q(q, w, *_hyper_q(q, w))
     elif method == "robust":
-        c, r, inl = _robust_scaled(q, w, key, threshold, s, n_hypotheses, rounds, quantile)
+        thr = None if threshold is None else threshold / s
+        c, r, inl = _robust_q(q, w, key, thr, n_hypotheses, rounds, quantile)
     else:
         raise ValueError(f"method: expected one of {METHODS}, got {method!r}")
     res, _, _ = _residuals(q, c, r)
     wi = jnp.where(inl, w, 0.0)
-    rms = jnp.sqrt(jnp.sum(wi * res * res) / jnp.maximum(jnp.sum(wi), 1e-300)) * s
+    rms = jnp.sqrt(jnp.sum(wi * res * res) / jnp.maximum(jnp.sum(wi), 1e-30)) * s
     return SphereFit(center=m + s * c, radius=s * r, rms=rms, inliers=inl)
 
 
-def _robust_scaled(q, w, key, threshold, s, n_hypotheses, rounds, quantile):
-    """RANSAC with a metric threshold converted to normalised units (s is traced)."""
-    if threshold is None:
-        return _robust_q(q, w, key, None, n_hypotheses, rounds, quantile)
-    return _robust_q(q, w, key, threshold / s, n_hypotheses, rounds, quantile)
+@functools.partial(jax.jit, static_argnames=("method", "n_hypotheses", "rounds", "quantile"))
+def _fit_batch_core(points, weights, mask, keys, threshold, *, method, n_hypotheses, rounds,
+                    quantile=0.25):
+    """:func:`fit_sphere_core` vmapped over ``(B, N, 3)`` sets; ``threshold`` (B,) or None."""
+
+    def one(p, w, m, k, t):
+        return fit_sphere_core(p, w, m, k, method=method, threshold=t,
+                               n_hypotheses=n_hypotheses, rounds=rounds, quantile=quantile)
+
+    return jax.vmap(one)(points, weights, mask, keys, threshold)
 
 
 # ---------------------------------------------------------------------------- public
 
+BUCKET_FLOOR = 64  # smallest padded size of fit_sphere / fit_sphere_batch
+MAX_HYPOTHESES = 16384  # the (n_hypotheses, 1024) score matrix: 128 MiB in float64
+MAX_ROUNDS = 1000
 
-def _check_one(points, weights, mask, name="points"):
-    p = np.asarray(points, dtype=float)
+
+def bucket_size(n: int) -> int:
+    """Padded size used for ``n`` points: the smallest of 64, 96, 128, 192, 256, 384, ...
+    (``2**k`` and ``3·2**(k-1)``) that holds ``n``.
+
+    :func:`fit_sphere` pads every set to this size with ``mask=False`` rows, so scans of
+    different sizes share a compiled program (two per octave of sizes) at the cost of at
+    most 1.5x the work of the unpadded set.
+    """
+    n = max(int(n), 1)
+    b = BUCKET_FLOOR
+    while b < n:
+        b = b * 3 // 2 if b & (b - 1) == 0 else b * 4 // 3
+    return b
+
+
+def _compute_dtype():
+    return np.dtype(jax.dtypes.canonicalize_dtype(np.float64))
+
+
+def _as_float_array(x, name):
+    a = np.asarray(x)
+    if a.dtype == object or a.dtype.kind not in "biuf":
+        raise TypeError(f"{name}: expected a real numeric array, got dtype {a.dtype}")
+    return a.astype(np.float64)
+
+
+def _check_int(value, name, lo, hi):
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"{name}: expected an int, got {type(value).__name__} {value!r}")
+    if not lo <= int(value) <= hi:
+        raise ValueError(f"{name}: expected {lo} <= {name} <= {hi}, got {value!r}")
+    return int(value)
+
+
+def _check_options(method, threshold, n_hypotheses, rounds):
+    """Validated ``(threshold as float or None, n_hypotheses, rounds)``."""
+    if not isinstance(method, str) or method not in METHODS:
+        raise ValueError(f"method: expected one of {METHODS}, got {method!r}")
+    if threshold is not None:
+        if isinstance(threshold, (bool, np.bool_)) or not isinstance(
+                threshold, (int, float, np.integer, np.floating)):
+            raise TypeError(f"threshold: expected a positive finite distance [m] or None, "
+                            f"got {type(threshold).__name__} {threshold!r}")
+        if not (np.isfinite(threshold) and threshold > 0):
+            raise ValueError(f"threshold: expected a positive finite distance, got "
+                             f"{threshold!r}")
+        threshold = float(threshold)
+    n_hypotheses = _check_int(n_hypotheses, "n_hypotheses", 1, MAX_HYPOTHESES)
+    rounds = _check_int(rounds, "rounds", 0, MAX_ROUNDS)
+    return threshold, n_hypotheses, rounds
+
+
+def _check_key(key):
+    if key is None:
+        return jax.random.key(0)
+    dt = getattr(key, "dtype", None)
+    if dt is not None and jax.dtypes.issubdtype(dt, jax.dtypes.prng_key) and key.shape == ():
+        return key
+    if dt == np.uint32 and getattr(key, "shape", None) == (2,):  # legacy PRNGKey
+        return key
+    raise TypeError(f"key: expected a jax.random.key(seed) (or None), got "
+                    f"{type(key).__name__} {getattr(key, 'shape', '')}")
+
+
+class _Frame(NamedTuple):
+    """Host (float64) frame of one set: ``p = origin + scale · q``."""
+
+    q: np.ndarray  # (N, 3) normalised points, 0 on invalid rows
+    w: np.ndarray  # (N,) weights / their valid maximum, 0 on invalid rows
+    valid: np.ndarray  # (N,) bool: mask and relative weight representable in the dtype
+    origin: np.ndarray  # (3,) weighted centroid [m]
+    scale: float  # median distance of the valid points from the centroid [m]
+
+
+def _check_one(points, weights, mask, name="points") -> _Frame:
+    """Validate one set and move it to its normalised frame (all on the host, float64).
+
+    Weights are divided by their largest valid value (1e300 and 1e-320 alike become O(1));
+    relative weights below the smallest normal number of the compute dtype count as 0.
+    Points are divided by a power of two near their largest coordinate (exact), centred on
+    their weighted mean and divided by the median distance from it, so the jitted fit sees
+    an O(1) problem whatever the offset (UTM coordinates) or the scale (1e-200 .. 1e300).
+    """
+    p = _as_float_array(points, name)
     if p.ndim != 2 or p.shape[1] != 3:
         raise ValueError(f"{name}: expected an (N, 3) array of 3-D points, got shape {p.shape}")
     n = p.shape[0]
@@ -384,7 +519,7 @@ def _check_one(points, weights, mask, name="points"):
     if weights is None:
         wt = np.ones(n)
     else:
-        wt = np.asarray(weights, dtype=float)
+        wt = _as_float_array(weights, "weights")
         if wt.shape != (n,):
             raise ValueError(f"weights: expected shape ({n},), got {wt.shape}")
         if not np.all(np.isfinite(wt)) or np.any(wt < 0):
@@ -396,71 +531,146 @@ def _check_one(points, weights, mask, name="points"):
         if mk.shape != (n,) or mk.dtype != bool:
             raise ValueError(f"mask: expected a bool array of shape ({n},), got "
                              f"{mk.dtype} {mk.shape}")
-    valid = mk & (wt > 0)
+    wmax = float(np.max(wt[mk], initial=0.0))
+    if not wmax > 0:
+        raise ValueError(f"weights: expected a positive weight on some valid (mask True) "
+                         f"point, got all zero ({name})")
+    wr = np.where(mk, wt / wmax, 0.0)
+    wr = np.where(wr >= np.finfo(_compute_dtype()).tiny, wr, 0.0)
+    valid = wr > 0
     nv = int(valid.sum())
     if nv < 4:
-        raise ValueError(f"{name}: expected at least 4 valid points (mask True, weight > 0), "
-                         f"got {nv}")
+        raise ValueError(f"{name}: expected at least 4 valid points (mask True, weight > 0 "
+                         f"relative to the largest), got {nv}")
     pv = p[valid]
-    sv = np.linalg.svd(pv - pv.mean(axis=0), compute_uv=False)
+    amax = float(np.max(np.abs(pv)))
+    unit = 2.0 ** np.floor(np.log2(amax)) if amax > 0 else 1.0  # exact division
+    p0 = pv / unit  # |p0| < 2
+    m0 = np.sum(wr[valid, None] * p0, axis=0) / np.sum(wr[valid])
+    d = p0 - m0
+    dist = np.sqrt(np.sum(d * d, axis=1))
+    s0 = float(np.median(dist))
+    s0 = s0 if s0 > 0 else float(np.max(dist))
+    if not s0 > 0:
+        raise ValueError(f"{name}: expected distinct points, got {nv} copies of one point")
+    qv = d / s0
+    sv = np.linalg.svd(qv - qv.mean(axis=0), compute_uv=False)
     if not sv[0] > 0 or sv[-1] / sv[0] < COPLANAR_TOL:
         raise ValueError(f"{name}: expected points not (near-)coplanar, got singular value "
                          f"ratio {sv[-1] / sv[0] if sv[0] > 0 else 0.0:.3g} < {COPLANAR_TOL}")
-    return p, wt, mk
+    q = np.zeros((n, 3))
+    q[valid] = qv
+    return _Frame(q=q, w=wr, valid=valid, origin=m0 * unit, scale=s0 * unit)
 
 
-def _check_options(method, threshold, n_hypotheses, rounds):
-    if method not in METHODS:
-        raise ValueError(f"method: expected one of {METHODS}, got {method!r}")
-    if threshold is not None and not (np.isfinite(threshold) and threshold > 0):
-        raise ValueError(f"threshold: expected a positive finite distance, got {threshold!r}")
-    if int(n_hypotheses) < 1:
-        raise ValueError(f"n_hypotheses: expected >= 1, got {n_hypotheses!r}")
-    if int(rounds) < 0:
-        raise ValueError(f"rounds: expected >= 0, got {rounds!r}")
+def _pad_rows(a, size):
+    """``a (N, ...)`` padded with zero rows to ``(size, ...)``."""
+    out = np.zeros((size,) + a.shape[1:], a.dtype)
+    out[: a.shape[0]] = a
+    return out
+
+
+def _to_metres(fr: _Frame, c, r, rms, method, name):
+    """Map a normalised fit back in float64 and refuse a non-finite or degenerate result."""
+    center = fr.origin + fr.scale * np.asarray(c, np.float64)
+    radius = fr.scale * float(r)
+    rms = fr.scale * float(rms)
+    if not (np.all(np.isfinite(center)) and np.isfinite(radius) and np.isfinite(rms)
+            and radius > 0):
+        raise ValueError(f"{name}: the {method!r} fit gave no finite sphere (centre "
+                         f"{center.tolist()}, radius {radius!r}, rms {rms!r}); the points "
+                         f"do not determine a sphere representable in float64")
+    return center, radius, rms
 
 
 def fit_sphere(points, weights=None, method="robust", mask=None, key=None, *, threshold=None,
                n_hypotheses=256, rounds=5) -> SphereFit:
     """Fit a sphere to ``points (N, 3)`` [m]; see the module docstring for the methods.
 
-    ``weights (N,)`` non-negative (default 1), ``mask (N,) bool`` marks valid rows (padding
-    False), ``key`` seeds RANSAC (default ``jax.random.key(0)``), ``threshold`` [m] fixes
-    the RANSAC inlier band (default: robust scale estimate). Raises ``ValueError`` naming the
-    argument for non-(N, 3) or non-finite input, fewer than 4 valid points, (near-)coplanar
-    points, bad weights/mask, or an unknown method.
+    The set is checked, centred on its weighted mean and scaled to O(1) on the host in
+    float64, padded to :func:`bucket_size` ``(N)`` rows with ``mask=False`` and fitted by the
+    jitted :func:`fit_sphere_core`; the result is mapped back in float64. So far-off
+    coordinates (UTM: 5e5, 4e6 m) lose nothing even in float32, weights and coordinates of
+    any finite magnitude work, and sets of different sizes share one compiled program per
+    bucket (64, 96, 128, 192, ...). ``"robust"`` is deterministic given ``key`` and does
+    not depend on the bucket: its random draws depend only on ``key`` and the number of
+    valid points (padding changes results by float rounding only).
+
+    Args:
+      points: (N, 3) [m], finite.
+      weights: (N,) finite, non-negative, not all zero (default 1); only ratios matter.
+      method: one of ``"kasa"``, ``"hyper"``, ``"geometric"``, ``"robust"``.
+      mask: (N,) bool, True = use the row (default all).
+      key: ``jax.random.key`` seeding RANSAC (default ``jax.random.key(0)``).
+      threshold: RANSAC inlier band [m] (default: robust scale estimate).
+      n_hypotheses: RANSAC samples, int in [1, 16384].
+      rounds: reweighting rounds, int in [0, 1000].
+
+    Returns:
+      :class:`SphereFit` of numpy arrays: center (3,) float64 [m], radius () [m], rms () [m]
+      and inliers (N,) bool.
+
+    Raises:
+      ValueError: naming the argument, for non-(N, 3) or non-finite points, bad weights or
+        mask, fewer than 4 valid points, (near-)coplanar points, an unknown method, a bad
+        threshold/count, or a fit that is not a finite sphere.
+      TypeError: for non-numeric arrays, non-int counts (``n_hypotheses=2.7``) or a bad key.
+
+    Example:
+      >>> u = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, 0, 1.0], [0, -1, 0]])
+      >>> f = fit_sphere(u * 0.05 + [5e5, 4e6, 100.0], method="kasa")
+      >>> round(float(f.radius), 9)
+      0.05
     """
-    _check_options(method, threshold, n_hypotheses, rounds)
-    p, wt, mk = _check_one(points, weights, mask)
-    key = jax.random.key(0) if key is None else key
-    t = None if threshold is None else float(threshold)
-    return fit_sphere_core(jnp.asarray(p), jnp.asarray(wt), jnp.asarray(mk), key,
-                           method=method, threshold=t, n_hypotheses=int(n_hypotheses),
-                           rounds=int(rounds))
+    threshold, n_hypotheses, rounds = _check_options(method, threshold, n_hypotheses, rounds)
+    fr = _check_one(points, weights, mask)
+    key = _check_key(key)
+    n = fr.q.shape[0]
+    size = bucket_size(n)
+    thr = None if threshold is None else threshold / fr.scale
+    f = fit_sphere_core(_pad_rows(fr.q, size), _pad_rows(fr.w, size),
+                        _pad_rows(fr.valid, size), key, method=method, threshold=thr,
+                        n_hypotheses=n_hypotheses, rounds=rounds)
+    center, radius, rms = _to_metres(fr, f.center, f.radius, f.rms, method, "points")
+    inliers = np.asarray(f.inliers)[:n] & fr.valid
+    return SphereFit(center=center, radius=np.float64(radius), rms=np.float64(rms),
+                     inliers=inliers)
 
 
 def fit_sphere_batch(points, weights=None, method="robust", mask=None, key=None, *,
                      threshold=None, n_hypotheses=256, rounds=5) -> SphereFit:
     """Batched :func:`fit_sphere` over padded sets ``points (B, N, 3)``, ``mask (B, N)``.
 
-    Each set is validated like :func:`fit_sphere`; ``key`` is split into one key per set.
+    Each set is validated and normalised like :func:`fit_sphere` (its own float64 frame);
+    N is padded to :func:`bucket_size`; ``key`` is split into one key per set. Returns a
+    :class:`SphereFit` of numpy arrays: center (B, 3), radius (B,), rms (B,), inliers (B, N).
+    Raises like :func:`fit_sphere`, naming ``points[i]`` for a bad set.
     """
-    _check_options(method, threshold, n_hypotheses, rounds)
-    p = np.asarray(points, dtype=float)
+    threshold, n_hypotheses, rounds = _check_options(method, threshold, n_hypotheses, rounds)
+    p = _as_float_array(points, "points")
     if p.ndim != 3 or p.shape[2] != 3:
         raise ValueError(f"points: expected a (B, N, 3) batch of 3-D points, got {p.shape}")
     b, n = p.shape[:2]
-    wt = np.ones((b, n)) if weights is None else np.asarray(weights, dtype=float)
+    if b < 1:
+        raise ValueError("points: expected at least one set, got B = 0")
+    wt = np.ones((b, n)) if weights is None else _as_float_array(weights, "weights")
     mk = np.ones((b, n), bool) if mask is None else np.asarray(mask)
     if wt.shape != (b, n):
         raise ValueError(f"weights: expected shape ({b}, {n}), got {wt.shape}")
     if mk.shape != (b, n):
         raise ValueError(f"mask: expected shape ({b}, {n}), got {mk.shape}")
-    for i in range(b):
-        _check_one(p[i], wt[i], mk[i], name=f"points[{i}]")
-    key = jax.random.key(0) if key is None else key
-    keys = jax.random.split(key, b)
-    t = None if threshold is None else float(threshold)
-    fn = functools.partial(fit_sphere_core, method=method, threshold=t,
-                           n_hypotheses=int(n_hypotheses), rounds=int(rounds))
-    return jax.vmap(fn)(jnp.asarray(p), jnp.asarray(wt), jnp.asarray(mk), keys)
+    frames = [_check_one(p[i], wt[i], mk[i], name=f"points[{i}]") for i in range(b)]
+    keys = jax.random.split(_check_key(key), b)
+    size = bucket_size(n)
+    thr = None if threshold is None else np.array([threshold / fr.scale for fr in frames])
+    f = _fit_batch_core(np.stack([_pad_rows(fr.q, size) for fr in frames]),
+                        np.stack([_pad_rows(fr.w, size) for fr in frames]),
+                        np.stack([_pad_rows(fr.valid, size) for fr in frames]), keys, thr,
+                        method=method, n_hypotheses=n_hypotheses, rounds=rounds)
+    cs, rs, rmss = np.asarray(f.center), np.asarray(f.radius), np.asarray(f.rms)
+    out = [_to_metres(fr, cs[i], rs[i], rmss[i], method, f"points[{i}]")
+           for i, fr in enumerate(frames)]
+    inliers = np.asarray(f.inliers)[:, :n] & np.stack([fr.valid for fr in frames])
+    return SphereFit(center=np.stack([o[0] for o in out]),
+                     radius=np.array([o[1] for o in out]),
+                     rms=np.array([o[2] for o in out]), inliers=inliers)
