@@ -31,7 +31,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from ._util import cached_json
+from ._util import atomic_text, cached_json, output_lock
 
 REPORT = "report.md"
 
@@ -351,7 +351,9 @@ def distil(outdir: pathlib.Path, quick: bool):
         res["figures"] = sorted(p.name for p in folder.glob("fig1*.png"))
         return res
 
-    res = cached_json(folder, "study", key, compute)
+    # the figures are hashed with the result: a missing, empty or edited one (or an edited
+    # study.json) trains again
+    res = cached_json(folder, "study", key, compute, artefacts=lambda r: r["figures"])
     ours = res["counts"]["ours"]
     arch = res["architecture"]
     net = "-".join(str(n) for n in arch["sizes"])
@@ -530,56 +532,62 @@ def run(outdir="reproduce-out", quick: bool = False,
     ``outdir/report.html`` (both rewritten after every study, so a crash keeps what was
     done). The studies cache their parts under ``outdir``: a rerun reuses them.
 
+    The folder holds ``.ds_jax.lock`` while the studies run (:func:`ds_jax._util.output_lock`):
+    a second run on it is refused. Both reports are written atomically.
+
     Returns:
         0 when every study succeeded, 1 otherwise.
+
+    Raises:
+        ds_jax._util.OutputLockedError: another live run holds ``outdir``.
     """
     from tqdm.auto import tqdm
 
     outdir = pathlib.Path(outdir)
-    outdir.mkdir(parents=True, exist_ok=True)
-    studies = list(STUDIES if studies is None else studies)
-    results = [(st, "pending", None) for st in studies]
-    sections: list[str] = []
-    headline: list[tuple] = []
+    with output_lock(outdir):  # one run per folder: two would mix their parts
+        studies = list(STUDIES if studies is None else studies)
+        results = [(st, "pending", None) for st in studies]
+        sections: list[str] = []
+        headline: list[tuple] = []
 
-    def write():
-        text = (_header(quick, results) + "\n" + _headline(headline) + "\n"
-                + "\n".join(sections))
-        (outdir / REPORT).write_text(text, encoding="utf-8")
-        (outdir / HTML_REPORT).write_text(markdown_to_html(text, outdir), encoding="utf-8")
+        def write():
+            text = (_header(quick, results) + "\n" + _headline(headline) + "\n"
+                    + "\n".join(sections))
+            atomic_text(outdir / REPORT, text)
+            atomic_text(outdir / HTML_REPORT, markdown_to_html(text, outdir))
 
-    write()
-    ok = True
-    _PROGRESS[0] = bool(progress)
-    bar = tqdm(studies, desc="reproduce", unit="study", disable=not progress)
-    for k, st in enumerate(bar):
-        bar.set_postfix_str(st.name)
-        t0 = time.perf_counter()
-        anchor = f'<a id="{st.name}"></a>\n\n'
-        try:
-            md = st.func(outdir, quick)
-            status = "ok"
-            if isinstance(md, tuple):
-                md, rows = md
-                try:
-                    headline.extend(check_rows(st.name, rows))
-                except (TypeError, ValueError) as e:
-                    headline.extend(tuple(r) for r in rows if len(r) == 4)
-                    md = f"{md}\n\n**Study `{st.name}` FAILED**: {e}\n"
-                    status = "**FAILED**"
-        except StudyFailed as e:
-            md = (f"{e.section}\n\n**Study `{st.name}` FAILED**: {e}\n")
-            status = "**FAILED**"
-        except Exception:  # noqa: BLE001 - reported in the report, the others still run
-            md = (f"## {st.title}\n\n**Study `{st.name}` FAILED**:\n\n```\n"
-                  f"{traceback.format_exc().rstrip()}\n```\n")
-            status = "**FAILED**"
-        ok &= status == "ok"
-        results[k] = (st, status, time.perf_counter() - t0)
-        sections.append(anchor + md)
         write()
-    bar.close()
-    return 0 if ok else 1
+        ok = True
+        _PROGRESS[0] = bool(progress)
+        bar = tqdm(studies, desc="reproduce", unit="study", disable=not progress)
+        for k, st in enumerate(bar):
+            bar.set_postfix_str(st.name)
+            t0 = time.perf_counter()
+            anchor = f'<a id="{st.name}"></a>\n\n'
+            try:
+                md = st.func(outdir, quick)
+                status = "ok"
+                if isinstance(md, tuple):
+                    md, rows = md
+                    try:
+                        headline.extend(check_rows(st.name, rows))
+                    except (TypeError, ValueError) as e:
+                        headline.extend(tuple(r) for r in rows if len(r) == 4)
+                        md = f"{md}\n\n**Study `{st.name}` FAILED**: {e}\n"
+                        status = "**FAILED**"
+            except StudyFailed as e:
+                md = (f"{e.section}\n\n**Study `{st.name}` FAILED**: {e}\n")
+                status = "**FAILED**"
+            except Exception:  # noqa: BLE001 - reported in the report, the others still run
+                md = (f"## {st.title}\n\n**Study `{st.name}` FAILED**:\n\n```\n"
+                      f"{traceback.format_exc().rstrip()}\n```\n")
+                status = "**FAILED**"
+            ok &= status == "ok"
+            results[k] = (st, status, time.perf_counter() - t0)
+            sections.append(anchor + md)
+            write()
+        bar.close()
+        return 0 if ok else 1
 
 
 # =========================================================================== HTML

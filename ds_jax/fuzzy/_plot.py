@@ -63,10 +63,13 @@ def _figure(width, height):
 
 
 def _save(fig, path) -> pathlib.Path:
+    """Renders ``fig`` as PNG to a temporary file beside ``path`` and renames it over
+    ``path`` (``ds_jax._util.atomic_savefig``: a kill leaves no 0-byte figure)."""
+    from .._util import atomic_savefig
+
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, format="png", dpi=100)
-    return path
+    return atomic_savefig(fig, path, format="png", dpi=100)
 
 
 def _params(engine: Engine, params: EngineParams | None) -> EngineParams:

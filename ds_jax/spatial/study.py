@@ -37,6 +37,7 @@ import time
 
 import numpy as np
 
+from .._util import atomic_savefig
 from .._util import cached_json as _cached
 
 #: Thesis numbers (ch.5 §4 Table 2 and Accuracy and Precision; ch.6 §III-C, §IV Table II).
@@ -454,7 +455,7 @@ def plot_bars(summary, path):
                       fontsize=8)
         ax.set_title(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    atomic_savefig(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -490,7 +491,7 @@ def plot_top_view(res, path):
     ax.set_title(f"office circuit, t = {s['time']:.1f} s (red: alert)")
     ax.legend(fontsize=7, loc="best")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    atomic_savefig(fig, path, dpi=110)
     plt.close(fig)
 
 

@@ -29,7 +29,7 @@ import time
 
 import numpy as np
 
-from .._util import cached_json
+from .._util import atomic_savefig, atomic_savez, cached_json
 
 THESIS = {
     "radius_true": 9.125, "radius": 9.105, "center": (0.098, -0.088, 9.037),
@@ -75,11 +75,11 @@ def virtual_tank(folder: pathlib.Path, quick: bool) -> dict:
     res = jax.block_until_ready(run(jax.random.key(2021), case))
     steady = time.perf_counter() - t0
     m = np.asarray(res.grid_mask)
-    np.savez_compressed(folder / "virtual_grid.npz", points=np.asarray(res.grid_points)[m],
-                        observed=np.asarray(res.observed)[m],
-                        confidence=np.asarray(res.confidence)[m],
-                        center=np.asarray(res.center), radius=float(res.radius),
-                        true_center=np.asarray(case.center), seams=np.asarray(res.layout.z))
+    atomic_savez(folder / "virtual_grid.npz", compressed=True,
+                 points=np.asarray(res.grid_points)[m], observed=np.asarray(res.observed)[m],
+                 confidence=np.asarray(res.confidence)[m], center=np.asarray(res.center),
+                 radius=float(res.radius), true_center=np.asarray(case.center),
+                 seams=np.asarray(res.layout.z))
     return {
         "radius": float(res.radius), "center": np.asarray(res.center).tolist(),
         "true_center": np.asarray(case.center).tolist(),
@@ -294,7 +294,7 @@ def _figures(folder: pathlib.Path, virtual: dict, batch_res: dict, classic_res: 
     fig.suptitle(f"18.25 m virtual tank: {100 * virtual['observed_share']:.2f} % observed, "
                  f"seams from eq.10-11 (black)")
     fig.tight_layout()
-    fig.savefig(folder / "fig21_grid_confidence.png", dpi=110)
+    atomic_savefig(fig, folder / "fig21_grid_confidence.png", dpi=110)
     plt.close(fig)
     files.append("fig21_grid_confidence.png")
     # batch: radius / centre error by diameter and outlier rate
@@ -317,7 +317,7 @@ def _figures(folder: pathlib.Path, virtual: dict, batch_res: dict, classic_res: 
     axs[0].legend()
     fig.suptitle("batched tanks: mean with 95 % interval over placements, noise and seeds")
     fig.tight_layout()
-    fig.savefig(folder / "batch_errors.png", dpi=110)
+    atomic_savefig(fig, folder / "batch_errors.png", dpi=110)
     plt.close(fig)
     files.append("batch_errors.png")
     # Fig. 27: time split
@@ -333,7 +333,7 @@ def _figures(folder: pathlib.Path, virtual: dict, batch_res: dict, classic_res: 
         ax.legend()
         ax.set_title("time split (Fig. 27 style)")
         fig.tight_layout()
-        fig.savefig(folder / "fig27_time_split.png", dpi=110)
+        atomic_savefig(fig, folder / "fig27_time_split.png", dpi=110)
         plt.close(fig)
         files.append("fig27_time_split.png")
     return files
@@ -353,9 +353,8 @@ def tank_study(outdir, quick: bool = False, progress: bool = True):
     folder = pathlib.Path(outdir) / "tank"
     folder.mkdir(parents=True, exist_ok=True)
     s = {"quick": quick, "version": 2}
-    v = _cached(folder, "virtual", s, lambda: virtual_tank(folder, quick))
-    if not (folder / "virtual_grid.npz").exists():
-        v = virtual_tank(folder, quick)
+    v = _cached(folder, "virtual", s, lambda: virtual_tank(folder, quick),
+                artefacts=("virtual_grid.npz",))
     se = _cached(folder, "search", s, lambda: observation_search(folder, quick))
     rm = _cached(folder, "room", s, lambda: real_room(folder, quick))
     # the binding's presence is part of the key: a part skipped without it is computed
