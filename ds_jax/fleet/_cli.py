@@ -26,9 +26,17 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import pathlib
 
-from .._util import atomic_write, json_default, positive_float, positive_int
+from .._util import (
+    atomic_savez,
+    atomic_text,
+    json_default,
+    output_lock,
+    positive_float,
+    positive_int,
+)
 
 
 def _rays(text: str):
@@ -150,20 +158,24 @@ def add_sweep_args(s: argparse.ArgumentParser) -> None:
 
 
 def _setup(args):
+    """The validated :class:`~ds_jax.fleet._sim.FlightSetup` of the flags (ValueError for
+    bad values or a horizon whose log would not fit in memory, before anything is written
+    or allocated)."""
     from ._sensing import SR4000
-    from ._sim import FlightSetup
+    from ._sim import FlightSetup, check_setup
 
     nh, nv = args.rays
-    return FlightSetup(mode=args.mode, horizon_s=float(args.horizon), sensing=args.sensing,
-                       sensor=SR4000._replace(n_h=nh, n_v=nv), n_points=args.points,
-                       n_face=args.n_face, dt=float(args.dt), substeps=args.substeps,
-                       log_positions=getattr(args, "fleet_handler", None) is cmd_fly)
+    return check_setup(FlightSetup(
+        mode=args.mode, horizon_s=float(args.horizon), sensing=args.sensing,
+        sensor=SR4000._replace(n_h=nh, n_v=nv), n_points=args.points, n_face=args.n_face,
+        dt=float(args.dt), substeps=args.substeps,
+        log_positions=getattr(args, "fleet_handler", None) is cmd_fly))
 
 
 def _write_json(path, doc) -> None:
     """``doc`` as JSON with NaN written as null (strict JSON readers), atomically."""
-    text = json.dumps(doc, indent=1, default=json_default).replace("NaN", "null") + "\n"
-    atomic_write(path, lambda fh: fh.write(text.encode("utf-8")))
+    atomic_text(path, json.dumps(doc, indent=1, default=json_default).replace("NaN", "null")
+                + "\n")
 
 
 def cmd_fly(args) -> int:
@@ -171,21 +183,28 @@ def cmd_fly(args) -> int:
     import numpy as np
 
     jax.config.update("jax_enable_x64", True)
-    from . import study
-    from ._scene import random_course, thesis_course
-    from ._sim import cached_flight, metrics_dict
-
     setup = _setup(args)
-    out = pathlib.Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    if args.course == "thesis":
-        course = thesis_course(setup.capacity)
-    else:
-        course = random_course(jax.random.key(args.seed), setup.capacity)
     jitter = args.jitter if args.jitter is not None else (0.0 if args.course == "thesis"
                                                           else 0.1)
     if not np.isfinite(jitter) or jitter < 0:
         raise ValueError(f"--jitter: expected a finite value >= 0, got {jitter}")
+    with output_lock(args.out):
+        return _fly(args, setup, jitter)
+
+
+def _fly(args, setup, jitter) -> int:
+    import jax
+    import numpy as np
+
+    from . import study
+    from ._scene import random_course, thesis_course
+    from ._sim import cached_flight, metrics_dict
+
+    out = pathlib.Path(args.out)
+    if args.course == "thesis":
+        course = thesis_course(setup.capacity)
+    else:
+        course = random_course(jax.random.key(args.seed), setup.capacity)
     fly = cached_flight(setup)
     p, c, f = study.flight_settings(args.variant)
     f = f._replace(start_jitter=f.start_jitter * 0 + jitter)
@@ -198,7 +217,7 @@ def cmd_fly(args) -> int:
                 "setup": study._setup_dict(setup), "start_jitter_m": jitter,
                 "thesis_max_deviation_m": study.THESIS["max_deviation_m"]})
     _write_json(out / "metrics.json", doc)
-    np.savez_compressed(out / "log.npz", **log)
+    atomic_savez(out / "log.npz", compressed=True, **log)
     cd = {"start": np.asarray(course.start), "goal": np.asarray(course.goal),
           "obstacles": course.obstacles}
     title = f"{args.course} course, {args.mode}, {args.variant}"
@@ -213,29 +232,41 @@ def cmd_fly(args) -> int:
 
 def cmd_sweep(args) -> int:
     import jax
-    import numpy as np
 
     jax.config.update("jax_enable_x64", True)
-    from . import study
-    from ._scene import random_course
-    from ._sim import cached_flight
-    from ._sweep import check_axes, plot_heatmaps, sweep
+    from ._sim import SWEEP_LOG_FIELDS, check_memory
+    from ._sweep import check_axes
 
     axes = dict(args.axis) if args.axis else {"switch_distance": [1.5, 2.0, 2.5],
                                               "mf:deviation.out0": [0.3, 0.6, 1.0]}
     axes = check_axes(axes)
     setup = _setup(args)
-    out = pathlib.Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    fly = cached_flight(setup)
     b = args.courses
+    n_points = math.prod(len(v) for v in axes.values())
+    check_memory(setup, n_points * b, courses=b, fields=SWEEP_LOG_FIELDS, what="sweep")
+    with output_lock(args.out):
+        return _sweep(args, setup, axes, b)
+
+
+def _sweep(args, setup, axes, b) -> int:
+    import jax
+    import numpy as np
+
+    from . import study
+    from ._scene import random_course
+    from ._sim import cached_flight
+    from ._sweep import plot_heatmaps, sweep
+
+    out = pathlib.Path(args.out)
+    fly = cached_flight(setup)
     keys = jax.random.split(jax.random.key(args.seed), 2 * b)
     courses = jax.vmap(lambda k: random_course(k, setup.capacity))(keys[:b])
     p, c, f = study.flight_settings(args.variant)
     f = f._replace(start_jitter=f.start_jitter * 0 + 0.1)
     res = sweep(fly, keys[b:], p, c, courses, axes, f)
-    np.savez_compressed(out / "sweep.npz", **{f"axis:{k}": v for k, v in res.axes.items()},
-                        **{f"metric:{k}": v for k, v in res.metrics.items()})
+    atomic_savez(out / "sweep.npz", compressed=True,
+                 **{f"axis:{k}": v for k, v in res.axes.items()},
+                 **{f"metric:{k}": v for k, v in res.metrics.items()})
     doc = {"axes": {k: v.tolist() for k, v in res.axes.items()}, "courses": b,
            "seed": args.seed, "setup": study._setup_dict(setup), "variant": args.variant}
     for k in ("collision_rate", "success_rate", "deviation_p95_m", "max_deviation_m",
@@ -252,10 +283,14 @@ def cmd_batch(args) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)
+    with output_lock(args.out):
+        return _batch(args)
+
+
+def _batch(args) -> int:
     from . import study
 
     out = pathlib.Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     variants = ("design", "tuned") if args.variant == "both" else (args.variant,)
     doc, summs = {}, {}
     for v in variants:
@@ -267,7 +302,7 @@ def cmd_batch(args) -> int:
               f"{bt['wall_s']:.1f} s flying (first chunk {bt['first_chunk_s']:.1f} s)")
     _write_json(out / "batch.json", doc)
     table = "\n".join(study.batch_table(summs)) + "\n"
-    (out / "batch.md").write_text(table)
+    atomic_text(out / "batch.md", table)
     print(table, end="")
     print(out / "batch.json")
     return 0
@@ -288,8 +323,8 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     try:
         return handle(args)
-    except ValueError as e:
-        print(f"ds-jax: error: {e}", file=sys.stderr)
+    except (ValueError, OSError) as e:
+        print(f"ds-jax: error: {' '.join(str(e).split())}", file=sys.stderr)
         return 2
 
 

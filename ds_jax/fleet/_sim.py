@@ -80,6 +80,7 @@ from __future__ import annotations
 
 import functools
 import math
+import os
 from typing import NamedTuple
 
 import jax
@@ -545,7 +546,17 @@ def _build_core(setup: FlightSetup, step):
 
 
 def check_setup(setup) -> FlightSetup:
-    """Validates a :class:`FlightSetup`; returns it."""
+    """Validates a :class:`FlightSetup`; returns it.
+
+    Besides types and ranges, one flight's log must fit in memory (:func:`check_memory`:
+    ``n_logs`` samples of about 355 bytes each for 4 drones under x64, at most
+    :data:`MEMORY_FRACTION` of the machine's memory) and have at most :data:`MAX_PERIODS`
+    control periods.
+
+    Raises:
+        TypeError: ``setup`` is not a :class:`FlightSetup`.
+        ValueError: a bad value, or a horizon whose log would not fit.
+    """
     if not isinstance(setup, FlightSetup):
         raise TypeError(f"setup: expected a FlightSetup, got {type(setup).__name__}")
     if setup.mode not in MODES:
@@ -585,7 +596,119 @@ def check_setup(setup) -> FlightSetup:
         raise ValueError(f"setup.log_every_s: expected a whole number (>= 1) of control "
                          f"periods ({setup.period:g} s = substeps × dt), got "
                          f"{setup.log_every_s!r}")
+    check_memory(setup, 1)
+    if setup.horizon_s / setup.period > MAX_PERIODS:
+        raise ValueError(f"setup.horizon_s: expected at most {MAX_PERIODS} control periods "
+                         f"({MAX_PERIODS * setup.period:.4g} s at {setup.period:g} s each), "
+                         f"got {setup.horizon_s!r} s")
     return setup
+
+
+# --------------------------------------------------------------------------- memory
+
+#: Largest number of control periods of one flight (the loop counters are int32).
+MAX_PERIODS = 2**31 - 1
+#: Share of the memory (host RAM, and the accelerator's where JAX reports it) that the
+#: log buffers of one compiled call may take before :func:`check_memory` refuses it.
+MEMORY_FRACTION = 0.5
+#: The log fields a sweep's metrics read (the rest of its log is never materialised).
+SWEEP_LOG_FIELDS = ("deviation", "transition")
+_BOOL_LOG = ("safe", "safe_detected", "transition", "hit_drone", "hit_obstacle",
+             "hit_floor", "sp_active")
+
+
+def _log_row_elems(setup: FlightSetup) -> dict:
+    """Elements per log sample of each :class:`FlightLog` field."""
+    n = setup.n_drones
+    return {"time": 1, "pos": 3 * n if setup.log_positions else 0, "avoid": 1, "safe": 1,
+            "safe_detected": 1, "transition": 1, "deviation": n - 1, "distances": n * n,
+            "hit_drone": n, "hit_obstacle": n, "hit_floor": n, "clearance_drone": n,
+            "clearance_obstacle": n, "goal_distance": 1, "sp_active": n}
+
+
+def log_bytes(setup: FlightSetup, fields=None, itemsize: int | None = None) -> int:
+    """Bytes of ONE flight's :class:`FlightLog` (``setup.n_logs`` samples).
+
+    Args:
+        setup: the flight's :class:`FlightSetup`.
+        fields: the log fields kept (None: all of them; e.g. a sweep that keeps only the
+            metrics needs ``("deviation", "transition")``).
+        itemsize: bytes of a float (default: the default float dtype's, 8 under x64).
+
+    Returns:
+        ``n_logs × Σ elements × bytes`` (bools 1 byte).
+    """
+    f = np.dtype(float_dtype()).itemsize if itemsize is None else int(itemsize)
+    elems = _log_row_elems(setup)
+    keep = FlightLog._fields if fields is None else tuple(fields)
+    row = sum(elems[k] * (1 if k in _BOOL_LOG else f) for k in keep)
+    return int(setup.n_logs) * row
+
+
+def course_bytes(setup: FlightSetup, itemsize: int | None = None) -> int:
+    """Bytes of one :class:`~ds_jax.fleet.Course` of ``setup.capacity`` slots plus its two
+    keys (course and flight)."""
+    f = np.dtype(float_dtype()).itemsize if itemsize is None else int(itemsize)
+    k = setup.capacity
+    return (6 + 6 * k) * f + 5 * k + 16
+
+
+def memory_budget() -> int:
+    """Bytes one compiled flight call may give its log buffers: :data:`MEMORY_FRACTION` of
+    the physical memory, and of the default device's memory when JAX reports a limit
+    (GPUs)."""
+    limits = []
+    try:
+        limits.append(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (AttributeError, OSError, ValueError):
+        pass
+    try:
+        stats = jax.devices()[0].memory_stats() or {}
+        if stats.get("bytes_limit"):
+            limits.append(int(stats["bytes_limit"]))
+    except Exception:  # noqa: BLE001 - a backend without memory stats: RAM alone
+        pass
+    total = min(limits) if limits else 16 * 2**30
+    return int(MEMORY_FRACTION * total)
+
+
+def _gb(n: float) -> str:
+    return f"{n / 1e9:.3g} GB"
+
+
+def check_memory(setup: FlightSetup, flights: int = 1, *, courses: int = 0, fields=None,
+                 what: str = "flight") -> int:
+    """Refuses a call whose log buffers would not fit, before anything is allocated.
+
+    The estimate is ``flights × log_bytes(setup, fields) + courses × course_bytes(setup)``:
+    the buffers that grow with the horizon and the batch (the per-period working memory of
+    sensing and physics is not counted). The limit is :func:`memory_budget`.
+
+    Args:
+        setup: the flight's :class:`FlightSetup`.
+        flights: flights in one compiled call (batch × grid points).
+        courses: courses held at once (their arrays and keys).
+        fields: log fields the call keeps (None: all; :func:`log_bytes`).
+        what: the name used in the message (``"flight"``, ``"batch"``, ``"sweep"``).
+
+    Returns:
+        The estimate in bytes.
+
+    Raises:
+        ValueError: the estimate exceeds the budget (the message gives both and what to
+            change: ``horizon_s``, ``log_every_s``, or fewer flights per call).
+    """
+    need = int(flights) * log_bytes(setup, fields) + int(courses) * course_bytes(setup)
+    budget = memory_budget()
+    if need > budget:
+        raise ValueError(
+            f"{what}: {flights} flight(s) of horizon_s {setup.horizon_s:g} s "
+            f"({setup.n_logs} log samples every {setup.log_every_s:g} s, {setup.n_drones} "
+            f"drones){f' and {courses} courses' if courses else ''} need about {_gb(need)} "
+            f"of log buffers, more than the {_gb(budget)} allowed ({MEMORY_FRACTION:.0%} of "
+            f"this machine's memory); shorten the horizon, log less often or fly fewer "
+            f"flights per call")
+    return need
 
 
 def check_flight_config(fcfg) -> FlightConfig:
@@ -665,7 +788,8 @@ def make_flight(setup: FlightSetup | None = None, low: LowLevelConfig | None = N
         ``fly.trace_count`` (traces of the core so far).
 
     Raises:
-        ValueError: bad setup values (e.g. ``dt <= 0``).
+        ValueError: bad setup values (e.g. ``dt <= 0``), or a horizon whose log would not
+            fit in memory (:func:`check_memory`; ``fly.batch`` checks its B flights too).
 
     Example:
         >>> from ds_jax import fleet
@@ -711,6 +835,7 @@ def make_flight(setup: FlightSetup | None = None, low: LowLevelConfig | None = N
         if b is None:
             raise ValueError(f"keys: expected a batch of keys (B,), got shape {np.shape(keys)}")
         _check_key(keys, (b,))
+        check_memory(setup, b, what="batch")
         params, cfg, fcfg, low = _checked(params, cfg, fcfg, low)
         courses = check_course(courses, setup.capacity, lead=(b,))
         return batch_jit(keys, params, cfg, courses, fcfg, low)

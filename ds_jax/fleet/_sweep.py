@@ -32,6 +32,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._util import atomic_savefig
 from ..fuzzy import KINDS
 from ._config import ENGINES, FleetConfig, FleetParams, _engines, float_dtype
 
@@ -203,6 +204,7 @@ def sweep(fly, keys, params, cfg, courses, axes: dict, fcfg=None) -> SweepResult
         >>> res.collision_rate.shape
         (2, 2)
     """
+    from . import _sim
     from ._config import check_config, check_params
     from ._sim import check_course, check_flight_config, default_flight_config
 
@@ -214,6 +216,7 @@ def sweep(fly, keys, params, cfg, courses, axes: dict, fcfg=None) -> SweepResult
     courses = check_course(courses, fly.setup.capacity, lead=(b,))
     run = _cached_sweep(fly, tuple(axes))
     vals = grid_values(axes)
+    _sim.check_memory(fly.setup, len(vals) * b, fields=_sim.SWEEP_LOG_FIELDS, what="sweep")
     m = run(keys, params, cfg, courses, fcfg, vals)
     shape = tuple(len(v) for v in axes.values())
     md = {k: np.asarray(v).reshape(shape + np.shape(v)[1:]) for k, v in m._asdict().items()}
@@ -268,6 +271,6 @@ def plot_heatmaps(result: SweepResult, path, title: str = ""):
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    atomic_savefig(fig, path, dpi=110)
     plt.close(fig)
     return path

@@ -32,6 +32,7 @@ import time
 
 import numpy as np
 
+from .._util import atomic_savefig, atomic_savez
 from .._util import cached_json as _cached
 
 #: The thesis's result (ch.4 §IV): no collision; worker–leader distances within 20 cm.
@@ -154,7 +155,7 @@ def plot_paths(log: dict, course: dict, path, title: str = ""):
     axs[1].set_xlabel("X [m]")
     axs[0].legend(fontsize=8, loc="upper right", ncol=5)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    atomic_savefig(fig, path, dpi=110)
     plt.close(fig)
     return path
 
@@ -195,7 +196,7 @@ def plot_distances(log: dict, path, formation: dict | None = None, title: str = 
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    atomic_savefig(fig, path, dpi=110)
     plt.close(fig)
     return path
 
@@ -231,7 +232,7 @@ def plot_deviation(log: dict, path, limit: float = THESIS["max_deviation_m"], ti
     if title:
         ax.set_title(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    atomic_savefig(fig, path, dpi=110)
     plt.close(fig)
     return path
 
@@ -303,7 +304,7 @@ def thesis_flight(folder: pathlib.Path, variant: str) -> dict:
     setup = thesis_setup()
     course = thesis_course(setup.capacity)
     metrics, log, first, cfg = fly_once(setup, course, variant)
-    np.savez_compressed(folder / f"thesis_{variant}_log.npz", **log)
+    atomic_savez(folder / f"thesis_{variant}_log.npz", compressed=True, **log)
     _figures_thesis(folder, variant, log, course, cfg)
     _, _, fcfg = flight_settings(variant)
     return {"metrics": metrics, "first_call_s": first, "setup": _setup_dict(setup),
@@ -334,6 +335,13 @@ def thesis_starts(n: int = 8, seed: int = 7, jitter: float = 0.1) -> dict:
     return {"records": _records(fl, n), "n": n, "seed": seed,
             "jitter_m": jitter, "setup": _setup_dict(setup),
             "wall_s": time.perf_counter() - t0}
+
+
+def thesis_artefacts(variant: str) -> tuple[str, ...]:
+    """Files :func:`thesis_flight` writes (hashed in its cache: a missing, empty or changed
+    one makes the rerun fly it again)."""
+    return (f"thesis_{variant}_log.npz", f"fig14_paths_{variant}.png",
+            f"fig15_distances_{variant}.png", f"deviation_{variant}.png")
 
 
 def _figures_thesis(folder, variant, log, course, cfg):
@@ -387,12 +395,13 @@ def batch(folder: pathlib.Path, quick: bool, variant: str = "design", progress=T
     import jax
 
     from ._scene import random_course
-    from ._sim import cached_flight
+    from ._sim import cached_flight, check_memory
 
     gpu = jax.default_backend() == "gpu"
     setup = batch_setup(quick, gpu, variant)
     b = n_courses or (16 if quick else 1024)
     chunk = chunk or (b if gpu else min(b, 16 if quick else 64))
+    check_memory(setup, chunk, courses=b, what=f"batch ({b} courses in chunks of {chunk})")
     fly = cached_flight(setup)
     p, c, f = flight_settings(variant)
     f = f._replace(start_jitter=f.start_jitter * 0 + 0.1)
@@ -560,9 +569,8 @@ def fleet_study(outdir, quick: bool = False, progress: bool = True):
         if progress:
             print(f"  fleet: thesis course, MJX, {variant}", flush=True)
         runs[variant] = _cached(folder, f"thesis_{variant}", s,
-                                lambda v=variant: thesis_flight(folder, v))
-        if not (folder / f"fig14_paths_{variant}.png").exists():
-            runs[variant] = thesis_flight(folder, variant)
+                                lambda v=variant: thesis_flight(folder, v),
+                                artefacts=thesis_artefacts(variant))
     if progress:
         print("  fleet: thesis course, MJX, tuned, 8 jittered starts", flush=True)
     starts = _cached(folder, "thesis_starts_tuned", s, thesis_starts)
