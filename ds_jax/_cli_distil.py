@@ -49,11 +49,20 @@ import os
 import pathlib
 import sys
 import time
+import warnings
 from typing import NamedTuple
 
 import numpy as np
 
-from ._util import atomic_write, positive_float, positive_int
+from ._util import (
+    ArtefactWarning,
+    atomic_savefig,
+    atomic_savez,
+    atomic_text,
+    output_lock,
+    positive_float,
+    positive_int,
+)
 
 THESIS_DIAMETERS = (6.0, 10.0, 14.6, 18.25)  # m, ch.3 §4.6
 THESIS_SHARES = (0.01, 0.20, 0.40, 0.60, 0.99)  # observed fractions, ch.3 §4.6
@@ -293,26 +302,60 @@ def build_dataset(config: DatasetConfig = DatasetConfig(), *, log=None) -> Datas
                    np.concatenate(vs), np.asarray(nv, np.int64), np.asarray(no, np.int64), meta)
 
 
+_ARRAYS = ("x", "y", "experiment", "voxel", "n_voxels", "n_observed")
+
+
+def _content_sha256(arrays: dict) -> str:
+    """sha256 over the data set's arrays (name, dtype, shape and bytes of each, in
+    :data:`_ARRAYS` order): stored in the header, checked on every load."""
+    h = hashlib.sha256()
+    for name in _ARRAYS:
+        a = np.ascontiguousarray(arrays[name])
+        h.update(f"{name}:{a.dtype.str}:{a.shape};".encode())
+        h.update(memoryview(a).cast("B"))
+    return h.hexdigest()
+
+
 def save_dataset(path, ds: Dataset) -> pathlib.Path:
-    """Writes ``ds`` as an ``.npz`` (no pickle) atomically."""
+    """Writes ``ds`` as an ``.npz`` (no pickle) atomically, with a header naming the
+    format (``DATASET_FORMAT``) and a sha256 of the arrays (``content_sha256``)."""
     path = pathlib.Path(path)
-    blob = np.frombuffer(json.dumps(ds.meta).encode(), np.uint8)
-    arrays = {_HEADER: blob, "x": ds.x, "y": ds.y, "experiment": ds.experiment,
-              "voxel": ds.voxel, "n_voxels": ds.n_voxels, "n_observed": ds.n_observed}
-    atomic_write(path, lambda fh: np.savez(fh, **arrays))
+    arrays = {k: getattr(ds, k) for k in _ARRAYS}
+    meta = {**ds.meta, "content_sha256": _content_sha256(arrays)}
+    blob = np.frombuffer(json.dumps(meta).encode(), np.uint8)
+    atomic_savez(path, **{_HEADER: blob}, **arrays)
     return path
 
 
+def _dataset_header(path: pathlib.Path):
+    """The JSON header of a ds_jax data-set file, or None when ``path`` is not one (not
+    an ``.npz``, no ds_jax header, another ds_jax format)."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if _HEADER not in z.files:
+                return None
+            meta = json.loads(z[_HEADER].tobytes().decode())
+    except Exception:  # noqa: BLE001 - whatever it is, it is not a data set of ours
+        return None
+    return meta if isinstance(meta, dict) and meta.get("format") == DATASET_FORMAT else None
+
+
 def load_dataset(path) -> Dataset:
-    """Reads a data set written by :func:`save_dataset` (ValueError if it is not one)."""
+    """Reads a data set written by :func:`save_dataset`.
+
+    Raises:
+        FileNotFoundError: ``path`` does not exist.
+        ValueError: not a ds_jax data set, inconsistent shapes, or arrays that do not match
+            the header's ``content_sha256`` (edited after ds_jax wrote it, or written by an
+            older ds_jax without the hash).
+    """
     path = pathlib.Path(path)
     try:
         with np.load(path, allow_pickle=False) as z:
             if _HEADER not in z.files:
                 raise ValueError("no ds_jax header")
             meta = json.loads(z[_HEADER].tobytes().decode())
-            arrs = {k: z[k] for k in ("x", "y", "experiment", "voxel", "n_voxels",
-                                      "n_observed")}
+            arrs = {k: z[k] for k in _ARRAYS}
     except FileNotFoundError:
         raise
     except Exception as e:  # noqa: BLE001 - every unreadable file is the same error
@@ -321,24 +364,50 @@ def load_dataset(path) -> Dataset:
         raise ValueError(f"{str(path)!r} is not a ds_jax distillation data set")
     if arrs["x"].ndim != 2 or arrs["x"].shape[1] != 4 or arrs["y"].shape != arrs["x"].shape[:1]:
         raise ValueError(f"{str(path)!r}: inconsistent array shapes")
+    want = meta.pop("content_sha256", None)
+    if want is None:
+        raise ValueError(f"{str(path)!r}: the data set has no content hash (written by an "
+                         f"older ds_jax)")
+    if _content_sha256(arrs) != want:
+        raise ValueError(f"{str(path)!r}: the arrays do not match the data set's sha256 "
+                         f"(edited after ds_jax wrote it?)")
     return Dataset(meta=meta, **arrs)
 
 
 def load_or_build_dataset(path, config: DatasetConfig, *, log=None) -> tuple[Dataset, bool]:
     """The cached data set at ``path`` if it was built for ``config`` and the current
-    ``confidence.fll``, else a fresh one (written to ``path``). Returns ``(ds, cached)``."""
+    ``confidence.fll`` and its arrays match its sha256, else a fresh one (written to
+    ``path``). Returns ``(ds, cached)``.
+
+    A ds_jax data set that fails its hash is rebuilt with an
+    :class:`~ds_jax._util.ArtefactWarning`; one built for other settings is rebuilt
+    silently. A file at ``path`` that is not a ds_jax data set is never overwritten.
+
+    Raises:
+        ValueError: ``path`` exists and is not a ds_jax distillation data set (another
+            file, a directory, another ds_jax format such as a trained net).
+    """
     path = pathlib.Path(path)
+    if path.is_dir():
+        raise ValueError(f"dataset: {str(path)!r} is a directory; expected a data-set file "
+                         f"(.npz)")
     if path.exists():
+        if _dataset_header(path) is None:
+            raise ValueError(f"dataset: {str(path)!r} exists and is not a ds_jax distillation "
+                             f"data set; refusing to overwrite it (choose another file or "
+                             f"remove it)")
         try:
             ds = load_dataset(path)
+        except ValueError as e:
+            warnings.warn(f"rebuilding the data set: {e}", ArtefactWarning, stacklevel=2)
+            ds = None
+        if ds is not None:
             if ds.meta.get("config") == config.to_dict() and \
                     ds.meta.get("fll_sha256") == _fll_sha256():
                 return ds, True
-            why = "it was built for another configuration or confidence.fll"
-        except ValueError as e:
-            why = str(e)
-        if log is not None:
-            log(f"  rebuilding {path} ({why})")
+            if log is not None:
+                log(f"  rebuilding {path} (it was built for another configuration or "
+                    f"confidence.fll)")
     ds = build_dataset(config, log=log)
     save_dataset(path, ds)
     return ds, False
@@ -411,7 +480,7 @@ def plot_figures(out_dir, cases: dict, nets_conf: dict) -> dict:
     fig.suptitle(f"Fuzzy vs ANN confidence, {2 * cases[modes[0]].radius:g} m sphere "
                  "(cf. thesis ch.3 Fig. 15)")
     p15 = out_dir / "fig15_maps.png"
-    fig.savefig(p15, dpi=110)
+    atomic_savefig(fig, p15, dpi=110)
 
     stats, diffs = {}, []
     for m in modes:
@@ -430,7 +499,7 @@ def plot_figures(out_dir, cases: dict, nets_conf: dict) -> dict:
     ax.set_title(f"{2 * cases[modes[0]].radius:g} m sphere, unobserved voxels "
                  "(cf. thesis ch.3 Fig. 16)")
     p16 = out_dir / "fig16_boxplot.png"
-    fig.savefig(p16, dpi=110)
+    atomic_savefig(fig, p16, dpi=110)
     return {"fig15": str(p15), "fig16": str(p16), "difference": stats}
 
 
@@ -493,6 +562,10 @@ def export_models(out_dir, *, params=None, params_meta=None, inference: str = "p
 
     Returns:
         The index dict (also written to ``out_dir/index.json``).
+
+    Raises:
+        ValueError: unknown names in ``only``.
+        ds_jax._util.OutputLockedError: another run is writing ``out_dir``.
     """
     from . import __version__, edge
     from .fuzzy import thesis
@@ -523,19 +596,20 @@ def export_models(out_dir, *, params=None, params_meta=None, inference: str = "p
                              + ("" if params is not None else
                                 " (confidence_mlp needs --params)"))
         jobs = {k: v for k, v in jobs.items() if k in only}
-    entries = []
-    for name, (kind, job, source) in jobs.items():
-        model_path, man_path = job(out / f"{name}.onnx")
-        man = edge.read_manifest(man_path)
-        entries.append({"name": name, "kind": kind, "model_file": model_path.name,
-                        "manifest_file": man_path.name, "model_sha256": man.model_sha256,
-                        "inputs": list(man.input_names), "outputs": list(man.output_names),
-                        "source": source})
-        if log is not None:
-            log(f"  {model_path}")
-    index = {"format": INDEX_FORMAT, "version": INDEX_VERSION, "ds_jax_version": __version__,
-             "models": entries}
-    (out / "index.json").write_text(json.dumps(index, indent=2) + "\n", encoding="utf-8")
+    with output_lock(out):
+        entries = []
+        for name, (kind, job, source) in jobs.items():
+            model_path, man_path = job(out / f"{name}.onnx")
+            man = edge.read_manifest(man_path)
+            entries.append({"name": name, "kind": kind, "model_file": model_path.name,
+                            "manifest_file": man_path.name, "model_sha256": man.model_sha256,
+                            "inputs": list(man.input_names), "outputs": list(man.output_names),
+                            "source": source})
+            if log is not None:
+                log(f"  {model_path}")
+        index = {"format": INDEX_FORMAT, "version": INDEX_VERSION, "ds_jax_version": __version__,
+                 "models": entries}
+        atomic_text(out / "index.json", json.dumps(index, indent=2) + "\n")
     return index
 
 
@@ -572,6 +646,16 @@ def _loadavg():
         return None
 
 
+def _trained_line(res) -> str:
+    """``"trained N epochs in T s: "``; after a resume ``"trained N epochs in this run (M in
+    total, resumed at epoch R) in T s: "`` (N = epochs this call ran)."""
+    ran = res.epochs_run - (res.resumed_from or 0)
+    if res.resumed_from is None:
+        return f"trained {ran} epochs in {res.train_seconds:.1f} s: "
+    return (f"trained {ran} epochs in this run ({res.epochs_run} in total, resumed at epoch "
+            f"{res.resumed_from}) in {res.train_seconds:.1f} s: ")
+
+
 def distil(out_dir, *, seed: int = 0, quick: bool = False, seeds: int = 1,
            train_config=None, dataset_config=None, dataset_path=None, resume: bool = False,
            stop_after=None, on_checkpoint=None, figures: bool = True, onnx: bool = True,
@@ -592,7 +676,9 @@ def distil(out_dir, *, seed: int = 0, quick: bool = False, seeds: int = 1,
             module docstring; ``quick`` shortens it).
         dataset_config: :class:`DatasetConfig` (default: the thesis's 40 experiments;
             its seed is replaced by ``seed``).
-        dataset_path: data-set cache file (default ``out_dir/dataset.npz``).
+        dataset_path: data-set cache file (default ``out_dir/dataset.npz``); reused when
+            its settings and sha256 match, rebuilt when it is a ds_jax data set that does
+            not, refused when it is any other file.
         resume: continue ``out_dir/checkpoint.npz``.
         stop_after: stop after this many epochs (checkpoint kept; a planned interruption).
         on_checkpoint: callback of :func:`ds_jax.nets.fit_mlp`.
@@ -602,6 +688,12 @@ def distil(out_dir, *, seed: int = 0, quick: bool = False, seeds: int = 1,
     Returns:
         The metrics dict (also ``metrics.json``); ``{"interrupted": True, ...}`` only when
         ``stop_after`` ended the run (no other files then).
+
+    Raises:
+        ValueError: bad settings, or a ``dataset_path`` that exists and is not a ds_jax
+            distillation data set (it is never overwritten).
+        ds_jax._util.OutputLockedError: another run is writing ``out_dir`` (the folder holds
+            ``.ds_jax.lock`` while this runs; see :func:`ds_jax._util.output_lock`).
     """
     from .nets import save_params
     from .nets._distil import TrainConfig, fit_mlp, split_indices
@@ -609,7 +701,6 @@ def distil(out_dir, *, seed: int = 0, quick: bool = False, seeds: int = 1,
     t_start = time.perf_counter()
     load0 = _loadavg()
     out = pathlib.Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     if not isinstance(seeds, int) or isinstance(seeds, bool) or seeds < 1:
         raise ValueError(f"seeds: expected a positive int, got {seeds!r}")
     dcfg = dataset_config or DatasetConfig(**(QUICK_DATASET if quick else {}))
@@ -619,79 +710,80 @@ def distil(out_dir, *, seed: int = 0, quick: bool = False, seeds: int = 1,
     tcfg = train_config or TrainConfig(**(QUICK_TRAIN if quick else {}))
     say = log or (lambda *_: None)
 
-    t0 = time.perf_counter()
-    ds, cached = load_or_build_dataset(dataset_path or out / "dataset.npz", dcfg, log=say)
-    t_data = time.perf_counter() - t0
-    split = split_indices(ds.x.shape[0], int(seed))
-    counts = dataset_counts(ds, split)
-    say(f"data set: {counts['ours']['rows']} rows from {counts['ours']['experiments']} "
-        f"experiments ({'cached' if cached else f'built in {t_data:.1f} s'})")
+    with output_lock(out):  # one run per folder: two would mix their files
+        t0 = time.perf_counter()
+        ds, cached = load_or_build_dataset(dataset_path or out / "dataset.npz", dcfg, log=say)
+        t_data = time.perf_counter() - t0
+        split = split_indices(ds.x.shape[0], int(seed))
+        counts = dataset_counts(ds, split)
+        say(f"data set: {counts['ours']['rows']} rows from {counts['ours']['experiments']} "
+            f"experiments ({'cached' if cached else f'built in {t_data:.1f} s'})")
 
-    if not resume and (out / "checkpoint.npz").exists():
-        say(f"starting afresh: {out / 'checkpoint.npz'} is overwritten (--resume continues it)")
-    res = fit_mlp(ds.x, ds.y, split, tcfg, tuple(range(seed, seed + seeds)),
-                  checkpoint=out / "checkpoint.npz", resume=resume, stop_after=stop_after,
-                  on_checkpoint=on_checkpoint)
-    if res.interrupted:
-        say(f"stopped after {res.epochs_run} epochs; continue with --resume")
-        return {"interrupted": True, "epochs_run": res.epochs_run}
-    params = res.params
-    m = _split_mse(params, ds, split)
-    say(f"trained {res.epochs_run} epochs in {res.train_seconds:.1f} s: "
-        + ", ".join(f"{k} {v:.3e}" for k, v in m.items()))
-    tr = split[0]
-    ranges = {n: [float(ds.x[tr, i].min()), float(ds.x[tr, i].max())]
-              for i, n in enumerate(("share", "neighbourhood", "distance", "radius"))}
-    st = res.state
-    b = res.best_seed
-    metrics = {
-        **m,
-        "thesis": dict(THESIS_MSE),
-        "architecture": {"sizes": list(params.sizes), "activation": params.activation,
-                         "n_params": int(sum(np.size(w) + np.size(bb)
-                                             for w, bb in params.layers))},
-        "test_mse_by_group": _group_mse(params, ds, dcfg, split[2]),
-        "seeds": list(res.seeds), "best_seed": int(res.seeds[b]),
-        "val_mse_per_seed": [float(v) for v in np.asarray(st.best_val)],
-        "best_epoch": int(np.asarray(st.best_epoch)[b]),
-        "epochs_trained": int(np.asarray(st.epoch)[b]), "epochs_run": res.epochs_run,
-        "early_stopped": bool(np.asarray(st.epoch)[b] < tcfg.epochs),
-        "resumed_from": res.resumed_from,
-        "history": {"train_loss": [None if not math.isfinite(v) else float(v)
-                                   for v in np.asarray(st.train_loss[b], np.float64)],
-                    "val_loss": [None if not math.isfinite(v) else float(v)
-                                 for v in np.asarray(st.val_loss[b], np.float64)]},
-        "counts": counts, "input_ranges": ranges,
-        "train_config": tcfg.to_dict(), "dataset_config": dcfg.to_dict(),
-        "quick": bool(quick),
-        "timing": {"dataset_seconds": t_data, "dataset_cached": cached,
-                   "train_seconds": res.train_seconds,
-                   "note": "train_seconds covers only this call's epochs (after a resume: "
-                           "the remaining ones); compile time included"},
-    }
-    save_params(out / "confidence_mlp.npz", params,
-                {"input_names": ["share", "neighbourhood", "distance", "radius"],
-                 "input_ranges": ranges, **m, "source": "ds_jax distil (ch.3 §4.6)"})
-    if onnx:
-        mp, man = export_confidence_mlp(params, out / "confidence_mlp.onnx",
-                                        input_ranges=ranges, extra={**m})
-        metrics["onnx"] = {"model": str(mp), "manifest": str(man),
-                           "max_abs_diff_vs_jax_test": _onnx_check(mp, params, ds.x[split[2]])}
-    if figures:
-        d, s = FIGURE_CASE
-        ks = {mo: dcfg.index(d, s, mo) for mo in dcfg.modes}
-        if all(k is not None for k in ks.values()):
-            cases = {mo: experiment_case(dcfg, k) for mo, k in ks.items()}
-            metrics["figures"] = plot_figures(out, cases, {
-                mo: net_confidence(params, c) for mo, c in cases.items()})
-        else:
-            metrics["figures"] = None
-    metrics["timing"]["total_seconds"] = time.perf_counter() - t_start
-    metrics["timing"]["loadavg_start"] = load0
-    metrics["timing"]["loadavg_end"] = _loadavg()
-    metrics["timing"]["cpus"] = os.cpu_count()
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
-    return metrics
+        if not resume and (out / "checkpoint.npz").exists():
+            say(f"starting afresh: {out / 'checkpoint.npz'} is overwritten (--resume continues it)")
+        res = fit_mlp(ds.x, ds.y, split, tcfg, tuple(range(seed, seed + seeds)),
+                      checkpoint=out / "checkpoint.npz", resume=resume, stop_after=stop_after,
+                      on_checkpoint=on_checkpoint)
+        if res.interrupted:
+            say(f"stopped after {res.epochs_run - (res.resumed_from or 0)} epochs in this run "
+                f"({res.epochs_run} in total); continue with --resume")
+            return {"interrupted": True, "epochs_run": res.epochs_run}
+        params = res.params
+        m = _split_mse(params, ds, split)
+        say(_trained_line(res) + ", ".join(f"{k} {v:.3e}" for k, v in m.items()))
+        tr = split[0]
+        ranges = {n: [float(ds.x[tr, i].min()), float(ds.x[tr, i].max())]
+                  for i, n in enumerate(("share", "neighbourhood", "distance", "radius"))}
+        st = res.state
+        b = res.best_seed
+        metrics = {
+            **m,
+            "thesis": dict(THESIS_MSE),
+            "architecture": {"sizes": list(params.sizes), "activation": params.activation,
+                             "n_params": int(sum(np.size(w) + np.size(bb)
+                                                 for w, bb in params.layers))},
+            "test_mse_by_group": _group_mse(params, ds, dcfg, split[2]),
+            "seeds": list(res.seeds), "best_seed": int(res.seeds[b]),
+            "val_mse_per_seed": [float(v) for v in np.asarray(st.best_val)],
+            "best_epoch": int(np.asarray(st.best_epoch)[b]),
+            "epochs_trained": int(np.asarray(st.epoch)[b]), "epochs_run": res.epochs_run,
+            "early_stopped": bool(np.asarray(st.epoch)[b] < tcfg.epochs),
+            "resumed_from": res.resumed_from,
+            "history": {"train_loss": [None if not math.isfinite(v) else float(v)
+                                       for v in np.asarray(st.train_loss[b], np.float64)],
+                        "val_loss": [None if not math.isfinite(v) else float(v)
+                                     for v in np.asarray(st.val_loss[b], np.float64)]},
+            "counts": counts, "input_ranges": ranges,
+            "train_config": tcfg.to_dict(), "dataset_config": dcfg.to_dict(),
+            "quick": bool(quick),
+            "timing": {"dataset_seconds": t_data, "dataset_cached": cached,
+                       "train_seconds": res.train_seconds,
+                       "note": "train_seconds covers only this call's epochs (after a resume: "
+                               "the remaining ones); compile time included"},
+        }
+        save_params(out / "confidence_mlp.npz", params,
+                    {"input_names": ["share", "neighbourhood", "distance", "radius"],
+                     "input_ranges": ranges, **m, "source": "ds_jax distil (ch.3 §4.6)"})
+        if onnx:
+            mp, man = export_confidence_mlp(params, out / "confidence_mlp.onnx",
+                                            input_ranges=ranges, extra={**m})
+            metrics["onnx"] = {"model": str(mp), "manifest": str(man),
+                               "max_abs_diff_vs_jax_test": _onnx_check(mp, params, ds.x[split[2]])}
+        if figures:
+            d, s = FIGURE_CASE
+            ks = {mo: dcfg.index(d, s, mo) for mo in dcfg.modes}
+            if all(k is not None for k in ks.values()):
+                cases = {mo: experiment_case(dcfg, k) for mo, k in ks.items()}
+                metrics["figures"] = plot_figures(out, cases, {
+                    mo: net_confidence(params, c) for mo, c in cases.items()})
+            else:
+                metrics["figures"] = None
+        metrics["timing"]["total_seconds"] = time.perf_counter() - t_start
+        metrics["timing"]["loadavg_start"] = load0
+        metrics["timing"]["loadavg_end"] = _loadavg()
+        metrics["timing"]["cpus"] = os.cpu_count()
+        atomic_text(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+        return metrics
 
 
 def _onnx_check(model_path, params, x) -> float | None:

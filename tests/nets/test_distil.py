@@ -15,6 +15,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import stat
+import subprocess
+import sys
+import warnings
 import zipfile
 
 import jax
@@ -22,7 +26,8 @@ import numpy as np
 import pytest
 
 from ds_jax import _cli_distil as D
-from ds_jax import nets
+from ds_jax import cli, nets
+from ds_jax._util import ArtefactWarning, current_umask
 from ds_jax.nets import _distil as T
 
 TINY = D.DatasetConfig(diameters=(10.0,), voxel_size=0.4, shares=(0.2, 0.6), seed=0)
@@ -338,16 +343,28 @@ def test_cli_distil_quick_writes_metrics_and_onnx(quick_run):
     for f in ("fig15_maps.png", "fig16_boxplot.png"):
         assert (quick_run / f).read_bytes()[:4] == b"\x89PNG"
     assert set(m["figures"]["difference"]) == {"grouped", "scattered"}
+    # issue 18 item 14: results get open()'s mode (0o666 & ~umask), not mkstemp's 0600;
+    # no temporary file or lock is left behind
+    want = 0o666 & ~current_umask()
+    for f in quick_run.iterdir():
+        assert stat.S_IMODE(f.stat().st_mode) == want, f.name
+        assert not f.name.startswith("."), f.name
 
 
-def test_cli_resume_matches_the_uninterrupted_run(quick_run, tmp_path):
+def test_cli_resume_matches_the_uninterrupted_run(quick_run, tmp_path, capsys):
     ds = str(quick_run / "dataset.npz")
     base = ["distil", "--quick", "--out", str(tmp_path), "--dataset", ds, "--no-figures"]
     args = _parse(base + ["--stop-after", "4"])
     assert args.distil_handler(args) == 0
     assert not (tmp_path / "metrics.json").exists()
+    assert "stopped after 4 epochs in this run (4 in total)" in capsys.readouterr().out
     args = _parse(base + ["--resume"])
     assert args.distil_handler(args) == 0
+    # issue 18 item 16: 4 epochs ran after the resume, 8 in all (QUICK_TRAIN: 8 epochs, no
+    # early stop with patience 8)
+    log = capsys.readouterr().out
+    assert "trained 4 epochs in this run (8 in total, resumed at epoch 4)" in log
+    assert "trained 8 epochs" not in log
     a, _ = nets.load_params(quick_run / "confidence_mlp.npz")
     b, _ = nets.load_params(tmp_path / "confidence_mlp.npz")
     _assert_bit_identical(a, b)
@@ -382,3 +399,108 @@ def test_cli_export_writes_engines_net_and_index(quick_run, tmp_path):
     u = ~c.observed
     got = fis.run(c.features[u][:200].astype(np.float32))[:, 0]
     np.testing.assert_allclose(got, c.confidence[u][:200], atol=1e-4)
+
+
+# ------------------------------------------------- the data-set file (issue 18 items 4, 12)
+
+
+def _one_error_line(capsys) -> str:
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    return err
+
+
+def test_a_file_that_is_not_a_data_set_is_never_overwritten(tmp_path, capsys, rows):
+    mine = tmp_path / "mydata.txt"
+    mine.write_text("1 2 3\n4 5 6\n")
+    before = mine.read_bytes()
+    out = tmp_path / "out"
+    assert D.main(["distil", "--quick", "--out", str(out), "--dataset", str(mine)]) == 2
+    err = _one_error_line(capsys)
+    assert "mydata.txt" in err and "not a ds_jax distillation data set" in err
+    assert "refusing to overwrite" in err
+    assert mine.read_bytes() == before
+    with pytest.raises(SystemExit) as e:  # the same through ds-jax
+        cli.main(["distil", "--quick", "--out", str(out), "--dataset", str(mine)])
+    assert e.value.code == 2 and "refusing to overwrite" in _one_error_line(capsys)
+    assert mine.read_bytes() == before
+    # other ds_jax files are not data sets either: a trained net stays a trained net
+    x, y, split = rows
+    net = nets.save_params(tmp_path / "net.npz", T.fit_mlp(x, y, split, T.TrainConfig(
+        epochs=1, batch_size=256), 0).params)
+    net_bytes = net.read_bytes()
+    for target in (net, tmp_path / "empty.npz", tmp_path):
+        if target.name == "empty.npz":
+            target.write_bytes(b"")
+        with pytest.raises(ValueError, match="not a ds_jax distillation data set|directory"):
+            D.load_or_build_dataset(target, TINY)
+    assert net.read_bytes() == net_bytes and (tmp_path / "empty.npz").read_bytes() == b""
+
+
+def test_a_hand_edited_data_set_is_rebuilt(tiny, tmp_path, monkeypatch):
+    p = tmp_path / "dataset.npz"
+    D.save_dataset(p, tiny)
+    with np.load(p) as z:  # y zeroed by hand, the ds_jax header kept
+        arrays = {k: z[k] for k in z.files}
+    assert np.any(arrays["y"] != 0)
+    arrays["y"] = np.zeros_like(arrays["y"])
+    np.savez(p, **arrays)
+    with pytest.raises(ValueError, match="do not match the data set's sha256"):
+        D.load_dataset(p)
+    builds = []
+    monkeypatch.setattr(D, "build_dataset", lambda cfg, log=None: builds.append(cfg) or tiny)
+    with pytest.warns(ArtefactWarning, match="rebuilding the data set"):
+        got, cached = D.load_or_build_dataset(p, TINY)
+    assert not cached and builds == [TINY]
+    np.testing.assert_array_equal(got.y, tiny.y)
+    back = D.load_dataset(p)  # the rebuilt file verifies again
+    np.testing.assert_array_equal(back.y, tiny.y)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert D.load_or_build_dataset(p, TINY)[1] is True
+    assert builds == [TINY]
+
+
+def test_a_data_set_without_a_content_hash_is_rebuilt(tiny, tmp_path, monkeypatch):
+    p = tmp_path / "dataset.npz"
+    blob = np.frombuffer(json.dumps(tiny.meta).encode(), np.uint8)  # the old header
+    np.savez(p, __ds_jax_header__=blob, **{k: getattr(tiny, k) for k in D._ARRAYS})
+    monkeypatch.setattr(D, "build_dataset", lambda cfg, log=None: tiny)
+    with pytest.warns(ArtefactWarning, match="no content hash"):
+        assert D.load_or_build_dataset(p, TINY)[1] is False
+    assert "content_sha256" in D._dataset_header(p)
+
+
+# --------------------------------------------------------------- the --out lock (item 7)
+
+_HOLD = """
+import sys, time
+from ds_jax._util import output_lock
+with output_lock(sys.argv[1]):
+    print("held", flush=True)
+    time.sleep(120)
+"""
+
+
+def test_two_runs_on_one_out_are_refused(tmp_path, capsys):
+    out = tmp_path / "out"
+    p = subprocess.Popen([sys.executable, "-c", _HOLD, str(out)], stdout=subprocess.PIPE,
+                         text=True)
+    try:
+        assert p.stdout.readline().strip() == "held"
+        assert D.main(["distil", "--quick", "--seed", "1", "--out", str(out)]) == 2
+        assert f"in use by pid {p.pid}" in _one_error_line(capsys)
+        assert D.main(["export", "--out", str(out), "--only", "tank_relevance"]) == 2
+        assert f"in use by pid {p.pid}" in _one_error_line(capsys)
+        assert sorted(f.name for f in out.iterdir()) == [".ds_jax.lock"]
+    finally:
+        p.kill()
+        p.wait()
+
+
+def test_trained_line_counts_this_run_and_the_total():
+    fresh = T.FitResult(None, None, (0,), 0, 8, False, None, 1.25)
+    assert D._trained_line(fresh) == "trained 8 epochs in 1.2 s: "
+    resumed = fresh._replace(epochs_run=8, resumed_from=4)
+    assert D._trained_line(resumed) == ("trained 4 epochs in this run (8 in total, resumed "
+                                        "at epoch 4) in 1.2 s: ")
