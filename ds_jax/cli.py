@@ -76,6 +76,9 @@ def _parser() -> argparse.ArgumentParser:
                          "(default: %(default)s, fuzzylite 6)")
     ev.add_argument("--float32", action="store_true",
                     help="compute in float32 (default: float64, jax_enable_x64 on)")
+    ev.add_argument("--duplicate-terms", choices=("error", "first", "last"), default="error",
+                    help="a variable with two terms of one name: refuse it (default), bind "
+                         "rules to the first (fuzzylite 5-7) or the last (pyfuzzylite 8)")
     ev.add_argument("--out", metavar="FILE",
                     help="also write inputs and outputs as an .fld file (full precision)")
 
@@ -88,6 +91,8 @@ def _parser() -> argparse.ArgumentParser:
     pl.add_argument("--grid", type=positive_int, default=41, metavar="N",
                     help="surface grid points per axis (default: %(default)s)")
     pl.add_argument("--resolution", type=positive_int, default=100, metavar="N",
+                    help="as for eval (default: %(default)s)")
+    pl.add_argument("--duplicate-terms", choices=("error", "first", "last"), default="error",
                     help="as for eval (default: %(default)s)")
 
     rp = sub.add_parser("reproduce", help="regenerate the thesis's results into a report",
@@ -146,54 +151,90 @@ def _fix_negative_rows(argv: list[str]) -> list[str]:
 
 # --------------------------------------------------------------------------- fuzzy
 
-def _load(path: str, resolution: int):
+def _load(path: str, resolution: int, duplicate_terms: str = "error"):
+    """The engine of the file ``path``; every problem with the file is a UsageError."""
     from .fuzzy import FllError, load_fll
 
     try:
-        return load_fll(pathlib.Path(path), default_resolution=resolution)
+        return load_fll(pathlib.Path(path), default_resolution=resolution,
+                        duplicate_terms=duplicate_terms)
     except FllError as e:
-        raise UsageError(f"{path}: {e}") from None
+        msg = str(e)
+        raise UsageError(msg if msg.startswith(path) else f"{path}: {msg}") from None
+    except OSError as e:
+        raise UsageError(_os_error(path, e, "FLL file")) from None
+
+
+def _os_error(path: str, e: OSError, what: str) -> str:
+    if isinstance(e, IsADirectoryError):
+        return f"{path}: is a directory, not an {what}"
+    if isinstance(e, FileNotFoundError):
+        return f"{path}: no such file"
+    if isinstance(e, PermissionError):
+        return f"{path}: permission denied"
+    return f"{path}: cannot read it ({e.strerror or e})"
+
+
+def _number(tok: str, what: str) -> float:
+    from .fuzzy import FllError
+    from .fuzzy._fll import _number as fll_number
+
+    try:
+        return fll_number(tok, None)
+    except FllError as e:
+        raise UsageError(f"{what}: {tok[:60]!r} is not a number ({e.base})") from None
 
 
 def _parse_row(text: str, n: int, k: int) -> list[float]:
     toks = [t for t in re.split(r"[,\s]+", text.strip()) if t]
-    try:
-        vals = [float(t) for t in toks]
-    except ValueError:
-        raise UsageError(f"--inputs #{k}: {text!r} is not a list of numbers") from None
+    vals = [_number(t, f"--inputs #{k}") for t in toks]
     if len(vals) != n:
         raise UsageError(f"--inputs #{k}: expected {n} value(s) (one per input), got "
-                         f"{len(vals)}: {text!r}")
+                         f"{len(vals)}: {text[:200]!r}")
     return vals
 
 
+def _short(names, n: int = 8) -> str:
+    shown = [nm if len(nm) <= 30 else nm[:30] + "..." for nm in names[:n]]
+    return str(shown) if len(names) <= n else f"{shown[:-1]} ... ({len(names)} names)"
+
+
 def _read_table(path: str, engine):
-    """Input matrix from an .fld file or a whitespace/CSV table (header optional)."""
+    """Input matrix from an .fld file or a whitespace/CSV table (header optional).
+
+    The file is read with the limit of ``ds_jax.fuzzy._fll.MAX_FLD_TEXT`` bytes, in
+    chunks (a device such as /dev/zero is refused at its first NUL byte); empty files,
+    directories, missing files, binary files and bad rows are each a UsageError.
+    """
     import numpy as np
 
-    from .fuzzy import FllError, read_fld
+    from .fuzzy import FllError
+    from .fuzzy._fll import MAX_FLD_TEXT, parse_fld, read_text
 
     names = list(engine.input_names)
     p = pathlib.Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"inputs file not found: {path}")
-    text = p.read_text(encoding="utf-8", errors="replace")
+    try:
+        text = read_text(p, MAX_FLD_TEXT, "inputs file")
+    except FllError as e:
+        raise UsageError(str(e)) from None
+    except OSError as e:
+        raise UsageError(_os_error(path, e, "inputs file")) from None
+    if not text.strip():
+        raise UsageError(f"{path}: the inputs file is empty")
     if p.suffix.lower() != ".fld":
         text = "\n".join(line.replace(",", " ").replace(";", " ")
                          for line in text.splitlines())
     try:
-        header, values = read_fld(text + "\n")
+        header, values = parse_fld(text)
     except FllError as e:
         raise UsageError(f"{path}: {e}") from None
-    except ValueError as e:
-        raise UsageError(f"{path}: {e}") from None
     if values.shape[0] == 0:
-        raise UsageError(f"{path}: no data rows")
+        raise UsageError(f"{path}: no data rows (only a header or comments)")
     if header:
         missing = [n for n in names if n not in header]
         if missing:
-            raise UsageError(f"{path}: header {header} lacks input(s) {missing} of engine "
-                             f"{engine.name!r}")
+            raise UsageError(f"{path}: header {_short(header)} lacks input(s) {missing} of "
+                             f"engine {engine.name!r}")
         return values[:, [header.index(n) for n in names]]
     if values.shape[1] not in (len(names), len(names) + len(engine.output_names)):
         raise UsageError(f"{path}: rows have {values.shape[1]} columns; expected "
@@ -219,7 +260,7 @@ def _cmd_eval(args) -> int:
 
     if not args.float32:
         jax.config.update("jax_enable_x64", True)
-    engine = _load(args.engine, args.resolution)
+    engine = _load(args.engine, args.resolution, args.duplicate_terms)
     names = engine.input_names
     if not names:
         raise UsageError(f"{args.engine}: engine {engine.name!r} has no input variables")
@@ -249,7 +290,7 @@ def _cmd_plot(args) -> int:
     from .fuzzy._plot import plot_engine
 
     jax.config.update("jax_enable_x64", True)
-    engine = _load(args.engine, args.resolution)
+    engine = _load(args.engine, args.resolution, args.duplicate_terms)
     stem = pathlib.Path(args.engine).stem
     paths = plot_engine(engine, args.out, stem, n=args.grid)
     for p in paths:

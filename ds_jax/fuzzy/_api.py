@@ -126,7 +126,8 @@ class Engine:
         return any(v.lock_previous for v in self.structure.outputs)
 
 
-def load_fll(path_or_text, default_resolution: int = 100) -> Engine:
+def load_fll(path_or_text, default_resolution: int = 100, *,
+             duplicate_terms: str = "error") -> Engine:
     """Loads a fuzzylite engine from an ``.fll`` path or FLL text.
 
     Both dialects are read: fuzzylite 5.x (``activation:`` T-norm, ``accumulation:``) and
@@ -134,17 +135,25 @@ def load_fll(path_or_text, default_resolution: int = 100) -> Engine:
     text. Function formulas are parsed by ds_jax's own expression parser (never eval).
 
     Args:
-        path_or_text: a path, or FLL text (anything with a newline or starting with
-            ``Engine:``).
+        path_or_text: an ``os.PathLike`` (always a path); a ``str`` without a line break
+            that names an existing file or ends in ``.fll`` (a path); any other ``str``
+            is FLL text.
         default_resolution: resolution of integral defuzzifiers whose line gives none
             (fuzzylite 5: 200, 6: 100, 7 and pyfuzzylite 8: 1000).
+        duplicate_terms: what a variable with two terms of one name means. ``"error"``
+            (default) refuses it: fuzzylite 5-7 (C++) binds rules to the first such term,
+            pyfuzzylite 8 to the last. ``"first"`` reproduces fuzzylite C++ (its example
+            ``juggler.fll`` and its ``.fld`` depend on it), ``"last"`` pyfuzzylite 8.
 
     Returns:
         An :class:`Engine`.
 
     Raises:
-        FllError: syntax error, naming the line and token.
+        FllError: syntax or semantic error, naming the line and token; a file that is not
+            FLL (its content is not quoted), larger than ``MAX_TEXT`` bytes or binary.
         FileNotFoundError: the path does not exist.
+        IsADirectoryError: the path is a directory.
+        TypeError: ``path_or_text`` is neither a str nor an os.PathLike.
 
     Example:
         >>> eng = load_fll('''Engine: e
@@ -165,7 +174,7 @@ def load_fll(path_or_text, default_resolution: int = 100) -> Engine:
         >>> eng.input_names, eng.output_names
         (('x',), ('y',))
     """
-    structure, params = _fll.parse_fll(path_or_text, default_resolution)
+    structure, params = _fll.parse_fll(path_or_text, default_resolution, duplicate_terms)
     return Engine(structure, params)
 
 
@@ -191,6 +200,48 @@ def _check_engine(engine):
                         f"{type(engine).__name__}")
 
 
+def _spec(params):
+    """Hashable ``(treedef, ((path, shape), ...))`` of a params pytree."""
+    leaves, treedef = jax.tree_util.tree_flatten_with_path(params)
+    return treedef, tuple((jax.tree_util.keystr(path), tuple(np.shape(leaf)))
+                          for path, leaf in leaves)
+
+
+def _check_params(spec, params, name: str):
+    """Raises ValueError/TypeError naming the first leaf of ``params`` whose path or shape
+    differs from ``spec`` (the engine's own params): params of another engine, or a
+    batched pytree passed where one parameter set is expected. Runs at trace time.
+    ``spec`` None: no check (internal callers)."""
+    if spec is None:
+        return
+    want_def, want = spec
+    try:
+        leaves, treedef = jax.tree_util.tree_flatten_with_path(params)
+    except Exception as e:  # pragma: no cover - jax flattens any Python object
+        raise TypeError(f"params must be an EngineParams pytree, got {type(params)}") from e
+    got = [(jax.tree_util.keystr(path), tuple(np.shape(leaf))) for path, leaf in leaves]
+    for (wp, ws), (gp, gs), (_, leaf) in zip(want, got, leaves):
+        if wp != gp:
+            raise ValueError(f"params do not fit engine {name!r}: expected leaf params{wp} "
+                             f"(shape {ws}), found params{gp}; pass the params of this "
+                             "engine (engine.params, or a copy with the same structure)")
+        dt = np.dtype(getattr(leaf, "dtype", None) or np.asarray(leaf).dtype)
+        if dt.kind not in "biuf":
+            raise TypeError(f"params{gp} of engine {name!r} has dtype {dt}; parameters "
+                            "must be real numbers")
+        if gs != ws:
+            raise ValueError(f"params{gp} of engine {name!r} has shape {gs}, expected {ws} "
+                             "(one parameter set; vmap the function to sweep a batch)")
+    if len(got) != len(want):
+        wp = want[len(got)][0] if len(got) < len(want) else got[len(want)][0]
+        what = "lacks" if len(got) < len(want) else "has an extra"
+        raise ValueError(f"params do not fit engine {name!r}: it {what} leaf params{wp} "
+                         f"({len(got)} leaves, the engine has {len(want)})")
+    if treedef != want_def:
+        raise TypeError(f"params of engine {name!r} must be an EngineParams like "
+                        f"engine.params, got {type(params).__name__}")
+
+
 def make_step(engine: Engine):
     """The jitted stateful step ``step(params, state, x) -> (state, y)`` for one sample.
 
@@ -198,7 +249,16 @@ def make_step(engine: Engine):
     ``lock-previous``. ``x`` is (n_inputs,), ``y`` (n_outputs,).
     """
     _check_engine(engine)
-    return jax.jit(functools.partial(_engine.step, engine.structure))
+    return _stepper(engine.structure, _spec(engine.params))
+
+
+@functools.lru_cache(maxsize=256)
+def _stepper(structure: Structure, spec):
+    def step(params, state, x):
+        _check_params(spec, params, structure.name)
+        return _engine.step(structure, params, state, x)
+
+    return jax.jit(step)
 
 
 def init_state(engine: Engine, dtype=None):
@@ -208,8 +268,9 @@ def init_state(engine: Engine, dtype=None):
 
 
 @functools.lru_cache(maxsize=256)
-def _single(structure: Structure):
+def _single(structure: Structure, spec=None):
     def f(params, x):
+        _check_params(spec, params, structure.name)
         x = jnp.asarray(x)
         state = _engine.init_state(structure, x.dtype)
         return _engine.step(structure, params, state, x)[1]
@@ -246,10 +307,10 @@ def make_inference(engine: Engine, centroid: str = "grid"):
         >>> batched = jax.jit(jax.vmap(f, in_axes=(None, 0)))          # doctest: +SKIP
     """
     _check_engine(engine)
-    return _single(_with_method(engine, centroid))
+    return _single(_with_method(engine, centroid), _spec(engine.params))
 
 
-def _rows(structure: Structure, chunk: int):
+def _rows(structure: Structure, chunk: int, spec=None):
     """Unjitted ``g(params, xs (N, n_inputs)) -> (N, n_outputs)``, rows independent,
     batch-minor over chunks of ``chunk`` rows (0: one chunk)."""
     n_in, n_out = len(structure.inputs), len(structure.outputs)
@@ -260,7 +321,7 @@ def _rows(structure: Structure, chunk: int):
                              f"{[v.name for v in structure.inputs]}), got {xs.shape}")
 
     if not _engine.batch_minor_supported(structure):
-        one = _single(structure)
+        one = _single(structure, spec)
 
         def vmapped(params, xs):
             xs = jnp.asarray(xs)
@@ -279,6 +340,7 @@ def _rows(structure: Structure, chunk: int):
         # over chunks of c rows small enough for the caches. The input memberships are
         # computed for the whole batch first: the loop over chunks makes XLA keep them
         # in memory instead of recomputing them in every rule that reads them.
+        _check_params(spec, params, structure.name)
         xs = jnp.asarray(xs)
         check(xs)
         n = xs.shape[0]
@@ -300,8 +362,8 @@ def _rows(structure: Structure, chunk: int):
 
 
 @functools.lru_cache(maxsize=256)
-def _batch_fn(structure: Structure, chunk: int):
-    return jax.jit(_rows(structure, chunk))
+def _batch_fn(structure: Structure, chunk: int, spec=None):
+    return jax.jit(_rows(structure, chunk, spec))
 
 
 def _default_chunk() -> int:
@@ -340,23 +402,46 @@ def make_batched_inference(engine: Engine, centroid: str = "grid", chunk: int | 
     if isinstance(chunk, bool) or not isinstance(chunk, int | np.integer) or chunk < 0:
         raise ValueError(f"chunk must be a non-negative int (0: no chunking) or None, "
                          f"got {chunk!r}")
-    return _batch_fn(_with_method(engine, centroid), int(chunk))
+    return _batch_fn(_with_method(engine, centroid), int(chunk), _spec(engine.params))
 
 
 @functools.lru_cache(maxsize=256)
-def _batched(structure: Structure, sequential: bool):
+def _batched(structure: Structure, sequential: bool, spec=None):
     if sequential:
         def run(params, xs):
+            _check_params(spec, params, structure.name)
             state = _engine.init_state(structure, xs.dtype)
             _, ys = jax.lax.scan(functools.partial(_engine.step, structure, params), state, xs)
             return ys
 
         return jax.jit(run)
     if jax.default_backend() == "cpu":
-        return _batch_fn(structure, BATCH_CHUNK)
+        return _batch_fn(structure, BATCH_CHUNK, spec)
     # the batch-minor form is measured on CPU only; elsewhere evaluate keeps vmap
-    one = _single(structure)
+    one = _single(structure, spec)
     return jax.jit(lambda params, xs: jax.vmap(one, in_axes=(None, 0))(params, xs))
+
+
+def _real(values, what: str) -> np.ndarray:
+    """``values`` as a float64 array; TypeError for complex, text or other non-numbers
+    (numpy would drop an imaginary part with a warning, or parse numeric strings)."""
+    try:
+        arr = np.asarray(values)
+    except (TypeError, ValueError):  # ragged nested lists
+        arr = None
+    if arr is not None and arr.dtype.kind == "O":
+        try:
+            arr = arr.astype(np.float64)
+        except (TypeError, ValueError):
+            arr = None
+    if arr is not None and arr.dtype.kind == "c":
+        raise TypeError(f"{what} are complex ({arr.dtype}); fuzzy inputs are real numbers "
+                        "(pass np.real(...) if the real part is meant)")
+    if arr is None or arr.dtype.kind not in "biuf":
+        raise TypeError(f"{what} must be real numbers, got "
+                        f"{type(values).__name__}" + ("" if arr is None else
+                                                      f" of dtype {arr.dtype}"))
+    return arr.astype(np.float64, copy=False)
 
 
 def _as_matrix(engine: Engine, inputs) -> np.ndarray:
@@ -368,22 +453,38 @@ def _as_matrix(engine: Engine, inputs) -> np.ndarray:
         missing = [n for n in names if n not in inputs]
         if missing:
             raise ValueError(f"missing input(s) {missing}; inputs are {list(names)}")
-        cols = [np.asarray(inputs[n], dtype=np.float64).reshape(-1) for n in names]
-        if len({c.shape[0] for c in cols}) > 1:
-            raise ValueError("all input columns must have the same length, got "
-                             f"{ {n: c.shape[0] for n, c in zip(names, cols)} }")
-        return np.stack(cols, axis=1)
-    try:
-        arr = np.asarray(inputs, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise TypeError(f"inputs must be a numeric array of shape (N, {len(names)}) or a "
-                        f"mapping name -> values, got {type(inputs).__name__}") from None
+        cols = {n: _real(inputs[n], f"values of input {n!r}") for n in names}
+        shapes = {n: c.shape for n, c in cols.items()}
+        if any(len(sh) > 1 for sh in shapes.values()) or len(set(shapes.values())) > 1:
+            raise ValueError("all input columns must have the same length, one shape (N,) "
+                             f"(or all scalars), got shapes {shapes}")
+        if not names:
+            return np.zeros((0, 0))
+        return np.stack([np.atleast_1d(cols[n]) for n in names], axis=1)
+    arr = _real(inputs, f"inputs (a numeric array of shape (N, {len(names)}) or a mapping "
+                        "name -> values)")
     if arr.ndim == 1 and len(names) == 1:
         arr = arr[:, None]
     if arr.ndim != 2 or arr.shape[1] != len(names):
         raise ValueError(f"inputs must have shape (N, {len(names)}) for inputs {list(names)}, "
                          f"got shape {arr.shape}")
     return arr
+
+
+def _float_dtype(dtype):
+    """The computation dtype: a floating dtype (TypeError otherwise, e.g. int, which
+    would truncate every output); None: float64 under jax_enable_x64, else float32."""
+    if dtype is None:
+        return _default_dtype()
+    try:
+        dt = jnp.dtype(dtype)
+    except TypeError:
+        raise TypeError(f"dtype must be a floating dtype (jnp.float32, jnp.float64), got "
+                        f"{dtype!r}") from None
+    if not jnp.issubdtype(dt, jnp.floating):
+        raise TypeError(f"dtype must be a floating dtype (jnp.float32, jnp.float64), got "
+                        f"{dt}: outputs of the engine are real numbers")
+    return dt
 
 
 def evaluate(engine: Engine, inputs, params: EngineParams | None = None, *,
@@ -400,15 +501,22 @@ def evaluate(engine: Engine, inputs, params: EngineParams | None = None, *,
         engine: from :func:`load_fll`.
         inputs: (N, n_inputs) array in the order of ``engine.input_names``, or a mapping
             name -> (N,) values.
-        params: parameters to use instead of ``engine.params`` (same structure).
+        params: parameters to use instead of ``engine.params``: the same pytree
+            structure and leaf shapes (ValueError naming the first leaf that differs).
         nan_policy: ``"raise"`` (default) refuses NaN inputs; ``"propagate"`` follows
             fuzzylite, whose terms give NaN for NaN, so no rule fires and the output is
             its default (or previous value under lock-previous).
-        dtype: computation dtype; default float64 when ``jax_enable_x64`` is on, else
-            float32.
+        dtype: computation and output dtype, a floating dtype (TypeError otherwise);
+            default float64 when ``jax_enable_x64`` is on, else float32.
 
     Returns:
-        (N, n_outputs) numpy array.
+        (N, n_outputs) numpy array of ``dtype``.
+
+    Raises:
+        TypeError: complex, text or other non-real inputs or params; a dtype that is not
+            floating.
+        ValueError: wrong input shape or names, columns of a mapping with different
+            shapes, NaN inputs under ``nan_policy="raise"``, params of another engine.
     """
     _check_engine(engine)
     if nan_policy not in ("raise", "propagate"):
@@ -419,10 +527,13 @@ def evaluate(engine: Engine, inputs, params: EngineParams | None = None, *,
         raise ValueError(f"inputs contain NaN (first at row {rows[0]}, input "
                          f"{engine.input_names[cols[0]]!r}); fuzzylite would return NaN/"
                          "defaults there: pass nan_policy='propagate' to get that")
-    dtype = dtype or _default_dtype()
+    dtype = _float_dtype(dtype)
+    spec = _spec(engine.params)
+    if params is not None:
+        _check_params(spec, params, engine.name)
     p = cast_params(params if params is not None else engine.params, dtype)
     method = "levels" if xs.shape[0] >= LEVELS_MIN_BATCH else "grid"
-    fn = _batched(_with_method(engine, method), engine.sequential)
+    fn = _batched(_with_method(engine, method), engine.sequential, spec)
     if xs.shape[0] == 0:
-        return np.zeros((0, len(engine.output_names)))
+        return np.zeros((0, len(engine.output_names)), np.dtype(dtype))
     return np.asarray(fn(p, jnp.asarray(xs, dtype)))

@@ -2,10 +2,20 @@
 
 The reader never evaluates text: numbers go through ``float``, Function formulas through
 the parser of ``_expr``. Errors name the line and the token.
+
+Path or text: an ``os.PathLike`` is always a path; a ``str`` is a path only when it has
+no line break and names something that exists or ends in a known suffix (``.fll`` for
+engines, ``.fld`` for data); any other ``str`` is the text itself. Files are read with a
+size limit (``MAX_TEXT``, ``MAX_FLD_TEXT``) in chunks, so a device such as ``/dev/zero``
+or an endless pipe is refused without reading it whole, and a file that is not FLL is
+refused without quoting its content.
 """
 
 from __future__ import annotations
 
+import array
+import errno
+import io
 import math
 import os
 
@@ -36,7 +46,20 @@ MAX_RULES = 100_000
 MAX_RESOLUTION = 10_000_000
 MAX_TEXT = 50_000_000
 MAX_PROPOSITIONS = 256  # per rule
+MAX_HEDGES = 32  # per proposition or conclusion
+MAX_RULE_LENGTH = 100_000  # characters of one rule
 MAX_PARENS = 100
+MAX_FLD_TEXT = 200_000_000  # bytes of an .fld file (about 20 million values)
+FLL_SUFFIXES = (".fll",)
+FLD_SUFFIXES = (".fld",)
+DUPLICATE_TERMS = ("error", "first", "last")
+_SECTIONS = ("Engine", "InputVariable", "OutputVariable", "RuleBlock")
+_READ_CHUNK = 1 << 20
+
+# term parameters that may be infinite, and with which sign: fuzzylite's open shoulders
+# (the membership code gives them meaning); every other parameter must be finite
+_INFINITE_OK = {("Triangle", 0): -1, ("Triangle", 2): 1, ("Trapezoid", 0): -1,
+                ("Trapezoid", 1): -1, ("Trapezoid", 2): 1, ("Trapezoid", 3): 1}
 
 _DEFUZZ = ("Centroid", "Bisector", "MeanOfMaximum", "SmallestOfMaximum", "LargestOfMaximum",
            "WeightedAverage", "WeightedSum", "ExactCentroid", "CenterAverage")
@@ -56,9 +79,13 @@ def _number(tok: str, line: int) -> float:
     try:
         if not t or any(c not in "0123456789+-.eE" for c in t):
             raise ValueError
-        return float(t)
+        value = float(t)
     except ValueError:
         raise FllError("expected a number", line, tok) from None
+    if math.isinf(value):  # a finite literal beyond float64, e.g. 1e999
+        raise FllError("number out of the float64 range (write inf or -inf for an infinite "
+                       "value where one is allowed)", line, tok)
+    return value
 
 
 def _bool(tok: str, line: int) -> bool:
@@ -69,23 +96,73 @@ def _bool(tok: str, line: int) -> bool:
     raise FllError("expected true or false", line, tok)
 
 
-def _text_of(path_or_text) -> str:
-    """FLL text from a path (str/PathLike without newlines) or the text itself."""
-    if isinstance(path_or_text, os.PathLike) or (
-            isinstance(path_or_text, str) and "\n" not in path_or_text
-            and not path_or_text.lstrip().startswith("Engine:")):
-        path = os.fspath(path_or_text)
-        if not os.path.isfile(path):
-            raise FileNotFoundError(f"FLL file not found: {path!r} (pass FLL text or a path)")
-        if os.path.getsize(path) > MAX_TEXT:
-            raise ValueError(f"FLL file {path} is larger than {MAX_TEXT} bytes")
-        with open(path, encoding="utf-8", errors="replace") as fh:
-            return fh.read()
+def read_text(path, limit: int, what: str = "file") -> str:
+    """Text of the file ``path``, refusing what cannot be a small text file.
+
+    The file is read in chunks of 1 MiB and at most ``limit + 1`` bytes are read, so a
+    device or pipe without end (``/dev/zero``) is refused instead of exhausting memory.
+    Invalid UTF-8 is replaced (U+FFFD).
+
+    Args:
+        path: str or os.PathLike.
+        limit: the largest accepted size in bytes.
+        what: what the file should be, for the messages (e.g. ``"FLL file"``).
+
+    Raises:
+        FileNotFoundError: nothing exists at ``path`` (``filename`` set).
+        IsADirectoryError: ``path`` is a directory (``filename`` set).
+        FllError: more than ``limit`` bytes, or NUL bytes (not a text file); the message
+            names the file (and the line of the first NUL byte), never its content.
+        OSError: other read errors (permissions), as raised by ``open``.
+    """
+    p = os.fspath(path)
+    if not os.path.exists(p):
+        raise FileNotFoundError(errno.ENOENT, f"{what} not found", p)
+    if os.path.isdir(p):
+        raise IsADirectoryError(errno.EISDIR, f"is a directory, not a {what}", p)
+    chunks, size, newlines = [], 0, 0
+    with open(p, "rb") as fh:
+        while size <= limit:
+            chunk = fh.read(min(_READ_CHUNK, limit + 1 - size))
+            if not chunk:
+                break
+            nul = chunk.find(b"\0")
+            if nul >= 0:
+                line = newlines + chunk.count(b"\n", 0, nul) + 1
+                raise FllError(f"{p} is not a text file (a NUL byte on line {line}); a "
+                               f"{what} is text")
+            newlines += chunk.count(b"\n")
+            chunks.append(chunk)
+            size += len(chunk)
+    if size > limit:
+        raise FllError(f"{p} is larger than {limit:,} bytes, the limit for a {what}")
+    return b"".join(chunks).decode("utf-8", errors="replace")
+
+
+def _is_path(path_or_text, suffixes) -> bool:
+    """Whether ``path_or_text`` names a file (see the module docstring), else it is text."""
+    if isinstance(path_or_text, os.PathLike):
+        return True
+    if isinstance(path_or_text, bytes | bytearray):
+        raise TypeError("pass a str (text or path) or an os.PathLike, not bytes")
     if not isinstance(path_or_text, str):
-        raise TypeError(f"path_or_text must be a str or os.PathLike, got {type(path_or_text)}")
+        raise TypeError(f"expected a str (text or path) or an os.PathLike, got "
+                        f"{type(path_or_text).__name__}")
+    s = path_or_text
+    if not s or "\n" in s or "\r" in s or "\0" in s:
+        return False
+    return s.lower().endswith(suffixes) or os.path.exists(s)
+
+
+def _text_of(path_or_text) -> tuple[str, str]:
+    """``(FLL text, where)`` from a path or the text itself; ``where`` names the source
+    for messages (the path, or ``"the FLL text"``)."""
+    if _is_path(path_or_text, FLL_SUFFIXES):
+        path = os.fspath(path_or_text)
+        return read_text(path, MAX_TEXT, "FLL file"), path
     if len(path_or_text) > MAX_TEXT:
-        raise ValueError(f"FLL text is longer than {MAX_TEXT} characters")
-    return path_or_text
+        raise FllError(f"FLL text is longer than {MAX_TEXT} characters")
+    return path_or_text, "the FLL text"
 
 
 def detect_dialect(text: str) -> int:
@@ -111,6 +188,7 @@ class _Var:
         self.enabled, self.lock_range, self.lock_previous = True, False, False
         self.range = [-math.inf, math.inf]
         self.terms: list = []  # (Term, params)
+        self.term_lines: dict[str, int] = {}  # term name -> line of its first declaration
         self.aggregation = None
         self.defuzzifier = None
         self.resolution = None
@@ -137,36 +215,54 @@ def _norm_value(tok, table, line, what):
     return tok
 
 
-def parse_fll(path_or_text, default_resolution: int = 100):
+def parse_fll(path_or_text, default_resolution: int = 100, duplicate_terms: str = "error"):
     """Parses FLL into ``(Structure, EngineParams)``. See ``load_fll``."""
-    if not isinstance(default_resolution, int) or not 1 <= default_resolution <= MAX_RESOLUTION:
+    if (isinstance(default_resolution, bool) or not isinstance(default_resolution, int)
+            or not 1 <= default_resolution <= MAX_RESOLUTION):
         raise ValueError(f"default_resolution must be an int in [1, {MAX_RESOLUTION}], "
                          f"got {default_resolution!r}")
-    text = _text_of(path_or_text)
+    if duplicate_terms not in DUPLICATE_TERMS:
+        raise ValueError(f"duplicate_terms must be one of {DUPLICATE_TERMS}, got "
+                         f"{duplicate_terms!r}")
+    text, where = _text_of(path_or_text)
     dialect = detect_dialect(text)
     name, description = "", ""
     inputs: list[_Var] = []
     outputs: list[_Var] = []
+    var_lines: dict[str, tuple[int, bool]] = {}  # name -> (line, is an output)
     blocks: list[_Block] = []
     current = None
     n_rules = 0
-    seen_engine = False
+    first = True
     for ln, raw in enumerate(text.splitlines(), start=1):
         s = raw.split("#", 1)[0].strip()
         if not s:
             continue
-        if ":" not in s:
-            raise FllError("expected 'key: value'", ln, s.split()[0])
-        key, _, value = s.partition(":")
+        key, colon, value = s.partition(":")
         key, value = key.strip(), value.strip()
+        if first:
+            first = False
+            if not colon or key not in _SECTIONS:  # never quote a foreign file's content
+                raise FllError(f"{where} is not an FLL engine: the first non-comment line "
+                               "should start with 'Engine:' (or 'InputVariable:', "
+                               "'OutputVariable:', 'RuleBlock:')", ln)
+        if not colon:
+            raise FllError("expected 'key: value'", ln, s.split()[0])
         if key == "Engine":
-            name, current, seen_engine = value, None, True
+            name, current = value, None
             continue
         if key in ("InputVariable", "OutputVariable"):
             if not value or len(value.split()) != 1:
                 raise FllError(f"{key} needs one name", ln, value or key)
             if len(inputs) + len(outputs) >= MAX_VARIABLES:
                 raise FllError(f"more than {MAX_VARIABLES} variables are not supported", ln, key)
+            if value in var_lines:
+                first_ln, first_out = var_lines[value]
+                what = ("duplicate variable name" if first_out == (key == "OutputVariable")
+                        else "a name is both an input and an output")
+                raise FllError(f"{what} (first declared on line {first_ln}; variable names "
+                               "must be unique)", ln, value)
+            var_lines[value] = (ln, key == "OutputVariable")
             current = _Var(value, ln, key == "OutputVariable")
             (outputs if current.output else inputs).append(current)
             continue
@@ -181,12 +277,9 @@ def parse_fll(path_or_text, default_resolution: int = 100):
                 current.description = value
             continue
         if current is None:
-            if not seen_engine and key not in ():
-                raise FllError("expected 'Engine:', 'InputVariable:', 'OutputVariable:' "
-                               "or 'RuleBlock:' first", ln, key)
             raise FllError("this key belongs to a variable or rule block", ln, key)
         if isinstance(current, _Var):
-            _var_key(current, key, value, ln, dialect)
+            _var_key(current, key, value, ln, dialect, duplicate_terms)
         else:
             if key == "rule":
                 n_rules += 1
@@ -195,19 +288,40 @@ def parse_fll(path_or_text, default_resolution: int = 100):
                 current.rules.append((value, ln))
             else:
                 _block_key(current, key, value, ln, dialect)
-    if not seen_engine and not (inputs or outputs or blocks):
-        raise FllError("no 'Engine:' found; this is not FLL", 1, text[:20] or "<empty>")
-    return _build(name, description, inputs, outputs, blocks, dialect, default_resolution)
+    if first:
+        raise FllError(f"{where} is not an FLL engine: it is empty or only comments")
+    return _build(name, description, inputs, outputs, blocks, dialect, default_resolution,
+                  duplicate_terms)
 
 
-def _var_key(v: _Var, key, value, ln, dialect):
+def _check_term_numbers(kname: str, tname: str, nums: list, ln: int):
+    """NaN never; infinities only where ``_INFINITE_OK`` gives them a meaning."""
+    for i, x in enumerate(nums):
+        if math.isnan(x):
+            raise FllError(f"term {tname!r} ({kname}) has a nan parameter (#{i + 1}); "
+                           "term parameters must be numbers", ln, tname)
+        if math.isinf(x) and _INFINITE_OK.get((kname, i)) != (1 if x > 0 else -1):
+            raise FllError(f"term {tname!r} ({kname}) has an infinite parameter (#{i + 1}); "
+                           "only the outer vertices of Triangle (-inf first, inf last) and "
+                           "Trapezoid (-inf first two, inf last two) may be infinite",
+                           ln, tname)
+
+
+def _var_key(v: _Var, key, value, ln, dialect, duplicate_terms="error"):
     if key == "enabled":
         v.enabled = _bool(value, ln)
     elif key == "range":
         parts = value.split()
         if len(parts) != 2:
             raise FllError("range needs two numbers", ln, value or key)
-        v.range = [_number(parts[0], ln), _number(parts[1], ln)]
+        lo, hi = _number(parts[0], ln), _number(parts[1], ln)
+        if math.isnan(lo) or math.isnan(hi):
+            raise FllError(f"range of variable {v.name!r} must be numbers, not nan", ln,
+                           parts[0] if math.isnan(lo) else parts[1])
+        if lo > hi:  # fuzzylite and pyfuzzylite 8 take it and then disagree (lock-range)
+            raise FllError(f"range of variable {v.name!r} is reversed: minimum {lo!r} > "
+                           f"maximum {hi!r}", ln, value)
+        v.range = [lo, hi]
     elif key == "lock-range":
         v.lock_range = _bool(value, ln)
     elif key in ("lock-previous", "lock-valid") and v.output:
@@ -247,6 +361,13 @@ def _var_key(v: _Var, key, value, ln, dialect):
             raise FllError("term needs a name and a kind", ln, value or key)
         tname, kname = parts[0], parts[1]
         rest = parts[2] if len(parts) > 2 else ""
+        if tname in v.term_lines and duplicate_terms == "error":
+            raise FllError(
+                f"duplicate term name {tname!r} in variable {v.name!r} (first on line "
+                f"{v.term_lines[tname]}): fuzzylite 5-7 binds rules to the first such term, "
+                "pyfuzzylite 8 to the last; rename one, or load with duplicate_terms='first' "
+                "or 'last'", ln, tname)
+        v.term_lines.setdefault(tname, ln)
         if kname not in _terms.KINDS:
             raise FllError(f"unknown term kind; expected one of {sorted(_terms.KINDS)}",
                            ln, kname)
@@ -260,6 +381,7 @@ def _var_key(v: _Var, key, value, ln, dialect):
             v.terms.append((Term(tname, kname, expr), np.zeros((0,), np.float64)))
             return
         nums = [_number(t, ln) for t in rest.split()]
+        _check_term_numbers(kname, tname, nums, ln)
         try:
             p = _terms.check_params(kname, tname, nums)
         except ValueError as e:
@@ -294,14 +416,16 @@ def _tokens(text: str) -> list[str]:
 
 
 class _RuleParser:
-    def __init__(self, text, ln, inputs, outputs):
+    """Parses one rule; ``inputs``/``outputs`` map a variable's name to its index, and
+    each variable's ``term_index`` a term's name to its index (built once per engine)."""
+
+    def __init__(self, text, ln, inputs, outputs, ivars, ovars):
         self.toks = _tokens(text)
         self.i = 0
         self.n_props = 0
         self.ln = ln
-        self.inputs = {v.name: k for k, v in enumerate(inputs)}
-        self.outputs = {v.name: k for k, v in enumerate(outputs)}
-        self.ivars, self.ovars = inputs, outputs
+        self.inputs, self.outputs = inputs, outputs
+        self.ivars, self.ovars = ivars, ovars
 
     def peek(self):
         return self.toks[self.i] if self.i < len(self.toks) else None
@@ -327,7 +451,10 @@ class _RuleParser:
             if t == "and":
                 cons.append(self.conclusion())
             elif t == "with":
-                weight = _number(self.take("a weight"), self.ln)
+                tok = self.take("a weight")
+                weight = _number(tok, self.ln)
+                if not math.isfinite(weight):
+                    raise FllError("a rule weight must be a finite number", self.ln, tok)
                 if self.peek() is not None:
                     raise FllError("unexpected text after the weight", self.ln, self.peek())
             else:
@@ -373,14 +500,16 @@ class _RuleParser:
         t = self.take("'is'")
         if t != "is":
             raise FllError("expected 'is'", self.ln, t)
-        names = [tm.name for tm, _ in vobj.terms]
+        names = vobj.term_index
         hedges = []
         while True:
             t = self.take("a term")
             nxt = self.peek()
             ends = nxt in (None, "and", "or", "then", "with", ")")
             if t in names and (t not in HEDGES or ends):
-                return tuple(hedges), names.index(t)
+                return tuple(hedges), names[t]
+            if len(hedges) >= MAX_HEDGES:
+                raise FllError(f"more than {MAX_HEDGES} hedges on one term", self.ln, t)
             if t in HEDGES:
                 if t == "any":
                     if not allow_any:
@@ -408,16 +537,16 @@ def _uses_op(node, op):
     return node.op == op or _uses_op(node.left, op) or _uses_op(node.right, op)
 
 
-def _build(name, description, inputs, outputs, blocks, dialect, default_resolution):
-    for group in (inputs, outputs):
-        seen = set()
-        for v in group:
-            if v.name in seen:
-                raise FllError("duplicate variable name", v.line, v.name)
-            seen.add(v.name)
-    both = {v.name for v in inputs} & {v.name for v in outputs}
-    if both:
-        raise FllError("a name is both an input and an output", None, min(both))
+def _build(name, description, inputs, outputs, blocks, dialect, default_resolution,
+           duplicate_terms="error"):
+    # variable names are unique (checked where they are declared)
+    for v in inputs + outputs:
+        v.term_index = {}
+        for k, (t, _) in enumerate(v.terms):
+            if duplicate_terms == "last" or t.name not in v.term_index:
+                v.term_index[t.name] = k
+    in_index = {v.name: k for k, v in enumerate(inputs)}
+    out_index = {v.name: k for k, v in enumerate(outputs)}
     in_vars, in_params = [], []
     for v in inputs:
         in_vars.append(InputVariable(v.name, tuple(t for t, _ in v.terms), v.enabled,
@@ -437,7 +566,10 @@ def _build(name, description, inputs, outputs, blocks, dialect, default_resoluti
     for b in blocks:
         rules, w = [], []
         for text, ln in b.rules:
-            ante, cons, weight = _RuleParser(text, ln, inputs, outputs).parse()
+            if len(text) > MAX_RULE_LENGTH:
+                raise FllError(f"rule longer than {MAX_RULE_LENGTH:,} characters", ln, "rule")
+            ante, cons, weight = _RuleParser(text, ln, in_index, out_index, inputs,
+                                             outputs).parse()
             if _uses_op(ante, "and") and b.conjunction is None:
                 raise FllError("rule uses 'and' but the block's conjunction is none", ln, "and")
             if _uses_op(ante, "or") and b.disjunction is None:
@@ -552,42 +684,85 @@ def format_fll(structure: Structure, params: EngineParams, dialect: int | None =
     return "\n".join(lines) + "\n"
 
 
+def _lines(text: str):
+    """``text.splitlines()`` lazily, a block of about 1 MiB at a time (big .fld files)."""
+    pos, n = 0, len(text)
+    while pos < n:
+        end = text.find("\n", min(pos + _READ_CHUNK, n - 1))
+        end = n if end < 0 else end + 1
+        yield from text[pos:end].splitlines()
+        pos = end
+
+
+_NUMBER_WORDS = ("nan", "-nan", "inf", "+inf", "-inf", "infinity", "-infinity")
+
+
+def _looks_numeric(tok: str) -> bool:
+    return tok.lower() in _NUMBER_WORDS or all(c in "0123456789+-.eE" for c in tok)
+
+
 def read_fld(path_or_text) -> tuple[list[str], np.ndarray]:
     """Reads a fuzzylite ``.fld`` data file.
 
     Both layouts are understood: fuzzylite 6 (a header line of variable names, then rows)
-    and 5.x (``#@InputVariable: X; @OutputVariable: Y;`` comment headers).
+    and 5.x (``#@InputVariable: X; @OutputVariable: Y;`` comment headers). A first line
+    with a token that is not a number is the header; without one, every row must have
+    the first row's number of columns.
+
+    Args:
+        path_or_text: an ``os.PathLike`` path; a ``str`` path (no line break, and the file
+            exists or ends in ``.fld``); or the text itself (any other ``str``).
 
     Returns:
-        ``(names, values)`` with values (n_rows, n_columns) float64; ``nan`` literals kept.
+        ``(names, values)`` with values (n_rows, n_columns) float64; ``nan`` and ``inf``
+        literals kept. No rows: (0, len(names)).
+
+    Raises:
+        FllError: a token that is not a number (line and token named), a row with the
+            wrong number of columns, a number beyond float64 (``1e999``), a file larger
+            than ``MAX_FLD_TEXT`` bytes or with NUL bytes.
+        FileNotFoundError, IsADirectoryError: a path that is missing or a directory.
     """
-    if isinstance(path_or_text, os.PathLike) or (isinstance(path_or_text, str)
-                                                 and "\n" not in path_or_text):
-        with open(path_or_text, encoding="utf-8") as fh:
-            text = fh.read()
-    else:
-        text = path_or_text
+    if _is_path(path_or_text, FLD_SUFFIXES):
+        return parse_fld(read_text(os.fspath(path_or_text), MAX_FLD_TEXT, ".fld file"))
+    if len(path_or_text) > MAX_FLD_TEXT:
+        raise FllError(f".fld text is longer than {MAX_FLD_TEXT:,} characters")
+    return parse_fld(path_or_text)
+
+
+def parse_fld(text: str) -> tuple[list[str], np.ndarray]:
+    """``read_fld`` of the text itself (never taken for a path)."""
     names: list[str] = []
-    rows: list[list[float]] = []
-    for ln, raw in enumerate(text.splitlines(), start=1):
+    values = array.array("d")
+    n_cols, n_rows, header_done = None, 0, False
+    for ln, raw in enumerate(_lines(text), start=1):
         s = raw.strip()
         if not s:
             continue
         if s.startswith("#"):
-            if s.startswith("#@") and "Variable:" in s:
+            if not header_done and s.startswith("#@") and "Variable:" in s:
                 for part in s[1:].split(";"):
                     part = part.strip()
                     if part.startswith("@") and ":" in part:
                         names.append(part.split(":", 1)[1].strip())
             continue
         toks = s.split()
-        if not names and not rows:
-            try:
-                [_number(t, ln) for t in toks]
-            except FllError:
+        if not header_done:
+            header_done = True
+            if not names and not all(_looks_numeric(t) for t in toks):
                 names = toks
+                n_cols = len(names)
                 continue
-        rows.append([_number(t, ln) for t in toks])
-    if rows and names and any(len(r) != len(names) for r in rows):
-        raise ValueError(f"rows of the .fld file do not all have {len(names)} columns")
-    return names, np.asarray(rows, np.float64).reshape(len(rows), -1)
+            if names:
+                n_cols = len(names)
+        if n_cols is None:
+            n_cols = len(toks)
+        if len(toks) != n_cols:
+            what = (f"the header names {n_cols} columns" if names
+                    else f"the first row has {n_cols}")
+            raise FllError(f"a row of {len(toks)} value(s); {what}", ln)
+        values.extend(_number(t, ln) for t in toks)
+        n_rows += 1
+    if n_cols is None:
+        n_cols = len(names)
+    return names, np.frombuffer(values, np.float64).reshape(n_rows, n_cols).copy()

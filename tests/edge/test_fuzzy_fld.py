@@ -48,7 +48,7 @@ def _cases():
 
 
 def _check(fll, fld, cols_by_name=None):
-    eng = fuzzy.load_fll(fll, default_resolution=100)
+    eng = fuzzy.load_fll(fll, default_resolution=100, duplicate_terms="first")  # juggler
     names, data = fuzzy.read_fld(fld)
     n_in = len(eng.input_names)
     assert list(names) == list(eng.input_names + eng.output_names)

@@ -106,7 +106,7 @@ def test_fuzzylite_engine_batched_equals_vmap(ver, rel):
 
         data_path("fuzzylite")
     fll, fld = _fll_for(ver, rel)
-    eng = fuzzy.load_fll(fll, default_resolution=RESOLUTION[ver])
+    eng = fuzzy.load_fll(fll, default_resolution=RESOLUTION[ver], duplicate_terms="first")
     _, data = fuzzy.read_fld(fld)
     # the reference inputs of the .fld (a grid over the ranges) plus NaN rows
     xs = _rows(eng, 21, 0, ref_x=data[:, : len(eng.input_names)])

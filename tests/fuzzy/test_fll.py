@@ -42,10 +42,15 @@ RAW_TEXT_DIFFERS = {
     "takagi-sugeno/approximation.fll", "takagi-sugeno/matlab/slbb.fll",
     "takagi-sugeno/matlab/slcp.fll",
 }
+# fuzzylite's own examples: juggler.fll has nine terms named out1mf, and its .fld is
+# fuzzylite C++'s, which binds rules to the first of them
+FIRST = {"duplicate_terms": "first"}
+
+
 def _load_example(rel):
     if rel == "no-data":
         data_path(*ROOT6)
-    return fuzzy.load_fll(data_path(*ROOT6, rel))
+    return fuzzy.load_fll(data_path(*ROOT6, rel), **FIRST)
 
 
 def _without_rule_text(structure):
@@ -76,7 +81,7 @@ def _names(eng):
 def test_write_fll_round_trip(rel):
     eng = _load_example(rel)
     text = fuzzy.write_fll(eng)
-    back = fuzzy.load_fll(text)
+    back = fuzzy.load_fll(text, **FIRST)
     assert _names(back) == _names(eng)
     assert _without_rule_text(back.structure) == _without_rule_text(eng.structure)
     _params_equal(back.params, eng.params)
@@ -86,7 +91,7 @@ def test_write_fll_round_trip(rel):
 @pytest.mark.parametrize("rel", EXAMPLES)
 def test_write_fll_round_trip_structure_is_identical(rel):
     eng = _load_example(rel)
-    assert fuzzy.load_fll(fuzzy.write_fll(eng)).structure == eng.structure
+    assert fuzzy.load_fll(fuzzy.write_fll(eng), **FIRST).structure == eng.structure
 
 
 @pytest.mark.parametrize("rel", ["mamdani/SimpleDimmer.fll", "takagi-sugeno/approximation.fll",
@@ -232,7 +237,6 @@ def test_term_out_of_order_names_the_term():
     ("activation: General", "activation: Highest", "Highest", "activation method"),
     ("InputVariable: z", "InputVariable: x", "x", "duplicate variable name"),
     ("OutputVariable: y", "OutputVariable: x", "x", "both an input and an output"),
-    ("Engine: dialect", "range: 0 1", "range", "expected 'Engine:'"),
 ])
 def test_other_load_errors(old, new, token, what):
     e = _error(SIX.replace(old, new, 1))
@@ -240,8 +244,12 @@ def test_other_load_errors(old, new, token, what):
 
 
 def test_not_fll_and_missing_files():
-    e = _error("hello\nworld\n")
-    assert e.line == 1 and e.token == "hello"
+    e = _error("# a comment\nhello\nworld\n")
+    assert e.line == 2 and e.token is None and "hello" not in str(e)
+    assert "is not an FLL engine" in str(e) and "should start with 'Engine:'" in str(e)
+    e = _error("Engine: dialect".join(SIX.split("Engine: dialect")).replace(
+        "Engine: dialect", "range: 0 1", 1))
+    assert e.line == 1 and e.token is None and "is not an FLL engine" in str(e)
     with pytest.raises(FileNotFoundError, match="no_such_engine.fll"):
         fuzzy.load_fll("no_such_engine.fll")
     empty = fuzzy.load_fll("Engine: lonely")  # one line starting with Engine: is text

@@ -59,7 +59,8 @@ def test_reproduces_fld(ver, rel):
     if ver == "missing":
         data_path("fuzzylite")
     fll, fld = _fll_for(ver, rel)
-    eng = fuzzy.load_fll(fll, default_resolution=RESOLUTION[ver])
+    # fuzzylite C++ (whose .fld these are) binds rules to the first of duplicate term names
+    eng = fuzzy.load_fll(fll, default_resolution=RESOLUTION[ver], duplicate_terms="first")
     names, data = fuzzy.read_fld(fld)
     n_in = len(eng.input_names)
     assert list(names[:n_in]) == list(eng.input_names)
