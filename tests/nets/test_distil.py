@@ -371,6 +371,42 @@ def test_cli_resume_matches_the_uninterrupted_run(quick_run, tmp_path, capsys):
     assert json.loads((tmp_path / "metrics.json").read_text())["resumed_from"] == 4
 
 
+_KILLED = """
+import os, signal, sys
+import jax
+jax.config.update("jax_enable_x64", True)  # as the suite (tests/conftest.py)
+from ds_jax import _cli_distil as D
+
+def die(n, _states):
+    if n >= 4:
+        os.kill(os.getpid(), signal.SIGKILL)  # kill -9 right after the epoch-4 checkpoint
+
+D.distil(sys.argv[1], quick=True, dataset_path=sys.argv[2], figures=False, onnx=False,
+         on_checkpoint=die)
+"""
+
+
+def test_resume_after_kill_9_is_bit_identical_and_takes_over_the_lock(quick_run, tmp_path):
+    """A run killed with SIGKILL leaves its checkpoint and its lock file; ``--resume``
+    takes the stale lock over (with a warning) and ends bit-identical to the uninterrupted
+    run."""
+    ds = str(quick_run / "dataset.npz")
+    p = subprocess.run([sys.executable, "-c", _KILLED, str(tmp_path), ds],
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == -9, p.stderr[-2000:]
+    assert (tmp_path / ".ds_jax.lock").exists() and (tmp_path / "checkpoint.npz").exists()
+    assert not (tmp_path / "metrics.json").exists()
+    args = _parse(["distil", "--quick", "--out", str(tmp_path), "--dataset", ds,
+                   "--no-figures", "--resume"])
+    with pytest.warns(ArtefactWarning, match="stale lock of pid"):
+        assert args.distil_handler(args) == 0
+    a, _ = nets.load_params(quick_run / "confidence_mlp.npz")
+    b, _ = nets.load_params(tmp_path / "confidence_mlp.npz")
+    _assert_bit_identical(a, b)
+    assert json.loads((tmp_path / "metrics.json").read_text())["resumed_from"] == 4
+    assert not (tmp_path / ".ds_jax.lock").exists()
+
+
 def test_cli_errors(tmp_path):
     args = _parse(["distil", "--quick", "--out", str(tmp_path), "--resume"])
     with pytest.raises(FileNotFoundError):
