@@ -33,6 +33,22 @@ when the distance ``<= threshold`` (metres); or any callable ``f(gt (n, d), hyp 
 Thesis measure (ch.5 Table 2): :func:`tokens_without_velocity`, the share of a dynamic
 object's tokens that got no speed/direction/acceleration ("tokens with calculation error").
 
+Sizes and memory: no (boxes per frame)² matrix is ever built. A frame's valid pairs
+(finite distance within the threshold) are found by gating: for ``"iou"`` a sort-and-sweep
+on the box extents lists the boxes that overlap (IoU > 0 needs overlap on both axes), for
+``"euclidean"`` a k-d tree the points within the threshold; a callable is evaluated in row
+blocks of :data:`DENSE_BLOCK` entries. Step 2 is solved per connected component of the
+valid pairs (dense Hungarian up to :data:`DENSE_ASSIGNMENT` entries, else the sparse
+LAPJVsp of :func:`scipy.sparse.csgraph.min_weight_full_bipartite_matching`), and IDF1's
+co-occurrence counts are sparse (one entry per (gt id, hyp id) pair that ever matched
+within the threshold), matched per component the same way. Memory is therefore linear in
+the rows and in the valid pairs: about 25 bytes per valid pair of a frame, 16 per
+co-occurring id pair. Limits (``ValueError`` beyond them, exit status 2 from the CLI):
+:data:`MAX_PAIRS_PER_FRAME` valid pairs in one frame (10 million, e.g. thousands of boxes
+stacked on one spot), :data:`MAX_ID_PAIRS` co-occurring id pairs (20 million), frame and id
+magnitudes up to 2**53. Time grows with the overlapping pairs (20,000 scattered boxes in
+one frame: seconds on a 2-core CPU).
+
 File format: MOTChallenge CSV rows ``frame, id, bb_left, bb_top, bb_width, bb_height, conf,
 x, y, z`` (:func:`read_mot`; at least the first 6 columns; ``x, y, z`` are the 3D position
 for the Euclidean distance, -1 when unused). No dependency on py-motmetrics (it fails under
@@ -51,6 +67,13 @@ from scipy.optimize import linear_sum_assignment
 DISTANCES = ("iou", "euclidean")
 MOSTLY_TRACKED = 0.8  # share of frames matched (>=)
 MOSTLY_LOST = 0.2  # share of frames matched (<)
+MAX_PAIRS_PER_FRAME = 10_000_000  # valid (gt, hyp) pairs in one frame (~0.5 GB); more: ValueError
+MAX_ID_PAIRS = 20_000_000  # distinct co-occurring (gt id, hyp id) pairs (IDF1); more: ValueError
+MAX_INDEX = 2**53  # |frame|, |id| (exact in float64, the reader's number type)
+DENSE_BLOCK = 1 << 20  # distances evaluated at once (8 MB of float64)
+DENSE_ASSIGNMENT = 4_000_000  # entries of a component solved densely (32 MB); else sparse
+SMALL_ASSIGNMENT = 4096  # entries below which a frame is solved as one matrix, unsplit
+COMPACT_EVERY = 4_000_000  # buffered IDF1 pair codes before they are merged
 
 
 class MOTData(NamedTuple):
@@ -128,23 +151,363 @@ def euclidean_matrix(a, b):
 
 
 def _distance_fn(distance, threshold):
-    """(f(gt, hyp) -> distances, largest distance that counts)."""
-    t = float(threshold)
+    """(kind, f(gt, hyp) -> distances, largest distance that counts); kind is ``"iou"``,
+    ``"euclidean"`` or ``"callable"``."""
+    try:
+        t = float(threshold)
+    except (TypeError, ValueError):
+        raise ValueError(f"threshold: expected a finite number, got {threshold!r}") from None
     if not np.isfinite(t):
         raise ValueError(f"threshold: expected a finite number, got {threshold!r}")
     if callable(distance):
         if t < 0:
             raise ValueError(f"threshold: expected a distance >= 0, got {t}")
-        return distance, t
+        return "callable", distance, t
     if distance == "iou":
         if not 0.0 < t <= 1.0:
             raise ValueError(f"threshold: expected a minimum IoU in (0, 1], got {t}")
-        return (lambda g, h: 1.0 - iou_matrix(g, h)), 1.0 - t
+        return "iou", (lambda g, h: 1.0 - iou_matrix(g, h)), 1.0 - t
     if distance == "euclidean":
         if t < 0:
             raise ValueError(f"threshold: expected a distance >= 0 (metres), got {t}")
-        return euclidean_matrix, t
+        return "euclidean", euclidean_matrix, t
     raise ValueError(f"distance: expected one of {DISTANCES} or a callable, got {distance!r}")
+
+
+# ------------------------------------------------------------- gated candidate pairs
+#
+# A frame's distances are never held as one dense (n, m) matrix: only the valid pairs
+# (finite distance <= the largest that counts) are kept, as three flat arrays sorted by
+# (gt row, hyp row). Small frames and callables are evaluated in row blocks of at most
+# DENSE_BLOCK entries; large frames under the built-in distances are gated first (IoU: a
+# sort-and-sweep on the box extents finds the pairs that overlap; euclidean: a k-d tree
+# finds the pairs within the threshold), so the work and memory grow with the number of
+# overlapping pairs, not with n * m.
+
+
+def _too_many_pairs(count, where):
+    return ValueError(
+        f"{where}: {count} pairs of ground-truth and hypothesis rows are within the "
+        f"distance threshold, more than the limit of {MAX_PAIRS_PER_FRAME} per frame "
+        "(MAX_PAIRS_PER_FRAME; e.g. thousands of boxes stacked on one spot); split the "
+        "frame or raise the limit")
+
+
+def _empty_pairs():
+    return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, float)
+
+
+def _finish_pairs(parts, where):
+    if not parts:
+        return _empty_pairs()
+    a = np.concatenate([p[0] for p in parts])
+    b = np.concatenate([p[1] for p in parts])
+    d = np.concatenate([p[2] for p in parts])
+    if a.size > MAX_PAIRS_PER_FRAME:
+        raise _too_many_pairs(a.size, where)
+    order = np.lexsort((b, a))
+    return a[order], b[order], d[order]
+
+
+def _blocked_pairs(fn, g, h, max_d, where):
+    """Valid pairs by evaluating ``fn`` on row blocks of <= DENSE_BLOCK entries."""
+    n, m = g.shape[0], h.shape[0]
+    rows = max(1, DENSE_BLOCK // max(m, 1))
+    parts, total = [], 0
+    for s in range(0, n, rows):
+        gb = g[s:s + rows]
+        D = np.asarray(fn(gb, h), dtype=float)
+        if D.shape != (gb.shape[0], m):
+            raise ValueError(f"distance: returned shape {D.shape}, expected "
+                             f"{(gb.shape[0], m)}")
+        with np.errstate(invalid="ignore"):
+            a, b = np.nonzero(np.isfinite(D) & (D <= max_d))
+        total += a.size
+        if total > MAX_PAIRS_PER_FRAME:
+            raise _too_many_pairs(f"more than {total}", where)
+        parts.append((a + s, b, D[a, b]))
+    return _finish_pairs(parts, where)
+
+
+def _ranges(starts, counts):
+    """Concatenated ``arange(starts[k], starts[k] + counts[k])`` and the owner ``k`` of each."""
+    owner = np.repeat(np.arange(counts.size), counts)
+    first = np.cumsum(counts) - counts
+    return np.repeat(starts, counts) + (np.arange(owner.size) - first[owner]), owner
+
+
+def _iou_pairs(g, h, max_d, where):
+    """Valid IoU pairs of boxes ``g (n, 4)``, ``h (m, 4)`` (left, top, width, height).
+
+    A pair with IoU > 0 overlaps with positive length on both axes. On the axis with fewer
+    such pairs, the overlapping intervals are enumerated exactly (an interval pair overlaps
+    iff the hyp starts inside the gt interval, or the gt starts strictly inside the hyp
+    interval: two searchsorted ranges), block by block, and the IoU of each is computed
+    with the same float operations as :func:`iou_matrix`.
+    """
+    with np.errstate(over="ignore", invalid="ignore"):
+        ext = []
+        for x in (g, h):
+            x0, y0 = x[:, 0], x[:, 1]
+            x1, y1 = x0 + x[:, 2], y0 + x[:, 3]  # the same float operations as iou_matrix
+            area = x[:, 2] * x[:, 3]
+            ok = np.isfinite(x0) & np.isfinite(y0) & np.isfinite(x1) & np.isfinite(y1) & \
+                np.isfinite(area) & (x1 > x0) & (y1 > y0)
+            k = np.flatnonzero(ok)
+            ext.append((k, x0[k], y0[k], x1[k], y1[k], area[k]))
+    gi, hi = ext[0][0], ext[1][0]
+    if gi.size == 0 or hi.size == 0:
+        return _empty_pairs()
+
+    def plan(axis):
+        a0, a1 = ext[0][1 + axis], ext[0][3 + axis]
+        b0, b1 = ext[1][1 + axis], ext[1][3 + axis]
+        ob = np.argsort(b0, kind="stable")
+        bs = b0[ob]
+        lo1 = np.searchsorted(bs, a0, "left")
+        n1 = np.searchsorted(bs, a1, "left") - lo1
+        oa = np.argsort(a0, kind="stable")
+        as_ = a0[oa]
+        lo2 = np.searchsorted(as_, b0, "right")
+        n2 = np.maximum(np.searchsorted(as_, b1, "left") - lo2, 0)
+        return int(n1.sum() + n2.sum()), (ob, lo1, n1, oa, lo2, n2)
+
+    (c0, p0), (c1, p1) = plan(0), plan(1)
+    axis = 0 if c0 <= c1 else 1
+    ob, lo1, n1, oa, lo2, n2 = p0 if axis == 0 else p1
+    _, gx0, gy0, gx1, gy1, garea = ext[0]
+    _, hx0, hy0, hx1, hy1, harea = ext[1]
+    # the other axis overlaps too (strictly) before the IoU is computed
+    oth = ((gy0, gy1), (hy0, hy1)) if axis == 0 else ((gx0, gx1), (hx0, hx1))
+    parts, total = [], 0
+
+    def emit(ia, ib):
+        nonlocal total
+        (ga0, ga1), (hb0, hb1) = oth
+        ov = np.maximum(ga0[ia], hb0[ib]) < np.minimum(ga1[ia], hb1[ib])
+        ia, ib = ia[ov], ib[ov]
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            iw = np.clip(np.minimum(gx1[ia], hx1[ib]) - np.maximum(gx0[ia], hx0[ib]), 0, None)
+            ih = np.clip(np.minimum(gy1[ia], hy1[ib]) - np.maximum(gy0[ia], hy0[ib]), 0, None)
+            inter = iw * ih
+            union = garea[ia] + harea[ib] - inter
+            iou = np.where(union > 0, inter / np.where(union > 0, union, 1.0), np.nan)
+            d = 1.0 - iou
+            keep = np.isfinite(d) & (d <= max_d)
+        total += int(keep.sum())
+        if total > MAX_PAIRS_PER_FRAME:
+            raise _too_many_pairs(f"more than {total}", where)
+        parts.append((gi[ia[keep]], hi[ib[keep]], d[keep]))
+
+    # case 1: the hyp starts in [a0, a1) of the gt; case 2: the gt starts in (b0, b1)
+    for lo, cnt, order, owner_is_gt in ((lo1, n1, ob, True), (lo2, n2, oa, False)):
+        csum = np.cumsum(cnt)
+        k = 0
+        while k < cnt.size:
+            stop = int(np.searchsorted(csum, (csum[k] - cnt[k]) + DENSE_BLOCK, "right"))
+            stop = max(stop, k + 1)
+            pos, own = _ranges(lo[k:stop], cnt[k:stop])
+            if pos.size:
+                other = order[pos]
+                own = own + k
+                if owner_is_gt:
+                    emit(own, other)
+                else:
+                    emit(other, own)
+            k = stop
+    return _finish_pairs(parts, where)
+
+
+def _euclidean_pairs(g, h, max_d, where):
+    """Valid Euclidean pairs from a k-d tree query, distances recomputed as
+    :func:`euclidean_matrix` computes them."""
+    from scipy.spatial import cKDTree
+
+    gi = np.flatnonzero(np.all(np.isfinite(g), axis=1))
+    hi = np.flatnonzero(np.all(np.isfinite(h), axis=1))
+    if gi.size == 0 or hi.size == 0:
+        return _empty_pairs()
+    tg, th = cKDTree(g[gi]), cKDTree(h[hi])
+    r = max_d * (1.0 + 1e-9) + 1e-150  # a superset: exact distances are filtered below
+    count = int(tg.count_neighbors(th, r))
+    if count > MAX_PAIRS_PER_FRAME:
+        raise _too_many_pairs(count, where)
+    sd = tg.sparse_distance_matrix(th, r, output_type="ndarray")
+    ia, ib = gi[sd["i"].astype(np.int64)], hi[sd["j"].astype(np.int64)]
+    diff = g[ia] - h[ib]
+    with np.errstate(over="ignore", invalid="ignore"):
+        d = np.sqrt(np.sum(diff * diff, axis=-1))
+        keep = np.isfinite(d) & (d <= max_d)
+    return _finish_pairs([(ia[keep], ib[keep], d[keep])], where)
+
+
+def _frame_pairs(kind, fn, g, h, max_d, where):
+    """Valid pairs ``(a, b, d)`` of one frame, sorted by ``(a, b)`` (rows of ``g``, ``h``)."""
+    n, m = g.shape[0], h.shape[0]
+    if n == 0 or m == 0:
+        return _empty_pairs()
+    if kind == "callable" or n * m <= DENSE_BLOCK or g.shape[1] == 0:
+        return _blocked_pairs(fn, g, h, max_d, where)
+    if kind == "iou":
+        return _iou_pairs(g, h, max_d, where)
+    return _euclidean_pairs(g, h, max_d, where)
+
+
+# ------------------------------------------------------------------------ assignment
+
+
+def _components(ia, ib, nr, nc):
+    """Connected-component label of each edge of a bipartite graph (nr + nc nodes)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    adj = coo_matrix((np.ones(ia.size, np.int8), (ia, ib + nr)), shape=(nr + nc, nr + nc))
+    _, labels = connected_components(adj, directed=False)
+    return labels[ia]
+
+
+def _sparse_min_matching(ia, ib, cost, nr, nc):
+    """Matching of least ``Σ cost`` over sparse edges ``(ia, ib)`` (every ``cost < 0``; a
+    node may stay unmatched at no cost).
+
+    The bipartite graph is completed with one dummy partner per node (cost 0) and a
+    zero-cost edge between the dummies of every real edge's two ends, so that a full
+    matching always exists and costs the same as the real edges it contains; scipy's
+    LAPJVsp (:func:`scipy.sparse.csgraph.min_weight_full_bipartite_matching`) solves it in
+    memory linear in the number of edges. Returns the indices of the matched real edges.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import min_weight_full_bipartite_matching
+
+    k = ia.size
+    r = np.concatenate([ia, np.arange(nr), nr + np.arange(nc), nr + ib])
+    c = np.concatenate([ib, nc + np.arange(nr), np.arange(nc), nc + ia])
+    w = np.concatenate([np.asarray(cost, float), np.zeros(nr + nc + k)])
+    w = w + (1.0 - min(float(w.min()), 0.0))  # > 0 (explicit zeros are no edges)
+    n = nr + nc
+    rows, cols = min_weight_full_bipartite_matching(coo_matrix((w, (r, c)),
+                                                               shape=(n, n)).tocsr())
+    real = (rows < nr) & (cols < nc)
+    codes = ia.astype(np.int64) * nc + ib
+    order = np.argsort(codes)
+    pos = np.searchsorted(codes[order], rows[real].astype(np.int64) * nc + cols[real])
+    return order[pos]
+
+
+def _match_frame(ia, ib, d):
+    """CLEAR-MOT step 2 on the valid pairs ``(ia, ib, d)`` left after step 1: the most
+    matches, then the least total distance. Solved per connected component of the pairs
+    (dense Hungarian when the component's matrix has <= DENSE_ASSIGNMENT entries, else
+    sparse), so no (n, m) matrix of the frame is built. Returns the matched pairs' indices.
+    """
+    if ia.size == 0:
+        return np.zeros(0, np.int64)
+    ur, ra = np.unique(ia, return_inverse=True)
+    uc, rb = np.unique(ib, return_inverse=True)
+    if ur.size * uc.size <= SMALL_ASSIGNMENT:  # a typical frame: one small matrix
+        lab = np.zeros(ia.size, np.int64)
+    else:
+        lab = _components(ra, rb, ur.size, uc.size)
+    order = np.argsort(lab, kind="stable")
+    _, start, cnt = np.unique(lab[order], return_index=True, return_counts=True)
+    chosen = [order[start[cnt == 1]]]  # a component of one pair: take it
+    for s, c in zip(start[cnt > 1].tolist(), cnt[cnt > 1].tolist()):
+        e = order[s:s + c]
+        rr, ri = np.unique(ra[e], return_inverse=True)
+        cc, ci = np.unique(rb[e], return_inverse=True)
+        de = d[e]
+        lo = min(float(de.min()), 0.0)  # negative callable distances: shift (same argmin)
+        de = de - lo
+        kmin = min(rr.size, cc.size)
+        big = 2.0 * (1.0 + float(de.max())) * kmin
+        if rr.size * cc.size <= DENSE_ASSIGNMENT:
+            sub = np.full((rr.size, cc.size), big)
+            sub[ri, ci] = de
+            eidx = np.full((rr.size, cc.size), -1, np.int64)
+            eidx[ri, ci] = e
+            r, c_ = linear_sum_assignment(sub)
+            got = eidx[r, c_]
+            chosen.append(got[got >= 0])
+        else:
+            # most matches first: each match is worth 2 * big more than any distance
+            chosen.append(e[_sparse_min_matching(ri, ci, de - 2.0 * big, rr.size, cc.size)])
+    return np.concatenate(chosen)
+
+
+def _max_weight_matching(gi, hi, w):
+    """Largest ``Σ w`` of a one-to-one matching over sparse edges ``(gi, hi)`` with weights
+    ``w > 0`` (IDF1's IDTP), solved per connected component."""
+    if gi.size == 0:
+        return 0
+    ur, ra = np.unique(gi, return_inverse=True)
+    uc, rb = np.unique(hi, return_inverse=True)
+    if ur.size * uc.size <= SMALL_ASSIGNMENT:
+        lab = np.zeros(gi.size, np.int64)
+    else:
+        lab = _components(ra, rb, ur.size, uc.size)
+    order = np.argsort(lab, kind="stable")
+    _, start, cnt = np.unique(lab[order], return_index=True, return_counts=True)
+    total = int(w[order[start[cnt == 1]]].sum())
+    for s, c in zip(start[cnt > 1].tolist(), cnt[cnt > 1].tolist()):
+        e = order[s:s + c]
+        rr, ri = np.unique(ra[e], return_inverse=True)
+        cc, ci = np.unique(rb[e], return_inverse=True)
+        if rr.size * cc.size <= DENSE_ASSIGNMENT:
+            sub = np.zeros((rr.size, cc.size), np.int64)
+            sub[ri, ci] = w[e]
+            r, c_ = linear_sum_assignment(sub, maximize=True)
+            total += int(sub[r, c_].sum())
+        else:
+            got = _sparse_min_matching(ri, ci, -w[e].astype(float), rr.size, cc.size)
+            total += int(w[e[got]].sum())
+    return total
+
+
+class _PairCounter:
+    """Sparse counts of (gt id, hyp id) co-occurrences within the threshold (IDF1)."""
+
+    def __init__(self, n_hyp_ids):
+        self.h = int(n_hyp_ids)
+        self.codes = np.zeros(0, np.int64)
+        self.counts = np.zeros(0, np.int64)
+        self.buf: list[np.ndarray] = []
+        self.buf_n = 0
+
+    def add(self, g_idx, h_idx):
+        if g_idx.size:
+            self.buf.append(g_idx.astype(np.int64) * self.h + h_idx.astype(np.int64))
+            self.buf_n += g_idx.size
+            if self.buf_n > max(COMPACT_EVERY, self.codes.size):
+                self._compact()
+
+    def _compact(self):
+        if not self.buf:
+            return
+        new = np.concatenate(self.buf)
+        self.buf, self.buf_n = [], 0
+        u, inv, cnt = np.unique(new, return_inverse=True, return_counts=True)
+        codes = np.concatenate([self.codes, u])
+        counts = np.concatenate([self.counts, cnt.astype(np.int64)])
+        u2, inv2 = np.unique(codes, return_inverse=True)
+        if u2.size > MAX_ID_PAIRS:
+            raise ValueError(
+                f"IDF1: more than {MAX_ID_PAIRS} distinct (gt id, hyp id) pairs co-occur "
+                "within the threshold (MAX_ID_PAIRS); the identity matching would not fit "
+                "in memory")
+        self.codes = u2
+        self.counts = np.bincount(inv2, weights=counts, minlength=u2.size).astype(np.int64)
+
+    def result(self):
+        self._compact()
+        return self.codes // self.h, self.codes % self.h, self.counts
+
+
+def _lookup(codes, want):
+    """Position of each of ``want`` in the sorted ``codes``, -1 where absent."""
+    if codes.size == 0:
+        return np.full(want.size, -1, np.int64)
+    pos = np.minimum(np.searchsorted(codes, want), codes.size - 1)
+    return np.where(codes[pos] == want, pos, -1)
 
 
 # ---------------------------------------------------------------------------- metrics
@@ -160,9 +523,16 @@ def _check_rows(frames, ids, feats, name):
     if x.ndim != 2 or x.shape[0] != f.shape[0]:
         raise ValueError(f"{name}: features must be ({f.shape[0]}, d), got {x.shape}")
     for nm, a in (("frames", f), ("ids", i)):
-        if a.size and not np.issubdtype(a.dtype, np.integer) and not (
-                np.all(np.isfinite(a.astype(float))) and np.all(a == np.round(a))):
-            raise ValueError(f"{name}: {nm} must be integers")
+        if a.size and not np.issubdtype(a.dtype, np.integer):
+            try:
+                v = a.astype(float)
+            except (TypeError, ValueError):
+                raise ValueError(f"{name}: {nm} must be integers, got {a.dtype}") from None
+            if not (np.all(np.isfinite(v)) and np.all(v == np.round(v))):
+                raise ValueError(f"{name}: {nm} must be integers")
+            if np.max(np.abs(v)) > MAX_INDEX:
+                raise ValueError(f"{name}: {nm} must be integers of magnitude <= 2**53 "
+                                 f"({MAX_INDEX}), got {v[np.argmax(np.abs(v))]:g}")
     f = f.astype(np.int64)
     i = i.astype(np.int64)
     if f.size:
@@ -185,8 +555,13 @@ def mot_metrics(gt_frames, gt_ids, gt_features, hyp_frames, hyp_ids, hyp_feature
                 distance: str | Callable = "iou", threshold: float = 0.5) -> MOTSummary:
     """CLEAR-MOT and IDF1 of a hypothesis sequence against ground truth.
 
+    Memory grows with the number of rows and of valid (gt, hyp) pairs per frame, never with
+    (boxes per frame)²: see the module docstring ("Sizes and memory") for the gating and
+    the limits :data:`MAX_PAIRS_PER_FRAME` and :data:`MAX_ID_PAIRS`.
+
     Args:
-        gt_frames, gt_ids: (n,) integers, one row per ground-truth object instance.
+        gt_frames, gt_ids: (n,) integers (magnitude <= 2**53), one row per ground-truth
+            object instance.
         gt_features: (n, d) boxes ``(left, top, width, height)`` for ``"iou"``, points for
             ``"euclidean"``, anything a callable distance takes.
         hyp_frames, hyp_ids, hyp_features: the same for the tracker's output.
@@ -197,7 +572,9 @@ def mot_metrics(gt_frames, gt_ids, gt_features, hyp_frames, hyp_ids, hyp_feature
         :class:`MOTSummary`.
 
     Raises:
-        ValueError: bad shapes, duplicate (frame, id) rows, no ground truth, bad threshold.
+        ValueError: bad shapes, duplicate (frame, id) rows, no ground truth, bad threshold,
+        more valid pairs in one frame than :data:`MAX_PAIRS_PER_FRAME`, or more distinct
+        co-occurring id pairs than :data:`MAX_ID_PAIRS`.
 
     Example:
         >>> b = [[0, 0, 10, 10]]
@@ -205,16 +582,24 @@ def mot_metrics(gt_frames, gt_ids, gt_features, hyp_frames, hyp_ids, hyp_feature
         >>> s.mota, s.num_switches, s.idf1
         (0.5, 1, 0.5)
     """
-    fn, max_d = _distance_fn(distance, threshold)
+    kind, fn, max_d = _distance_fn(distance, threshold)
     gf, gi, gx = _check_rows(gt_frames, gt_ids, gt_features, "gt")
     hf, hi, hx = _check_rows(hyp_frames, hyp_ids, hyp_features, "hyp")
     if gf.size == 0:
         raise ValueError("gt: no ground-truth rows (MOTA is undefined)")
+    if kind == "iou":
+        for nm, x in (("gt", gx), ("hyp", hx)):
+            if x.shape[1] != 4:
+                raise ValueError(f"{nm}: the IoU distance needs (n, 4) boxes (left, top, "
+                                 f"width, height), got {x.shape}")
+    elif kind == "euclidean" and hf.size and gx.shape[1] != hx.shape[1]:
+        raise ValueError(f"hyp: points of dimension {hx.shape[1]}, but gt has "
+                         f"{gx.shape[1]}")
     g_by_f, h_by_f = _frame_index(gf), _frame_index(hf)
     frames = sorted(set(g_by_f) | set(h_by_f))
     g_uid, g_inv = np.unique(gi, return_inverse=True)
     h_uid, h_inv = np.unique(hi, return_inverse=True)
-    tp = np.zeros((g_uid.size, h_uid.size), dtype=np.int64)  # IDF1 co-occurrences
+    tp = _PairCounter(h_uid.size)  # IDF1 co-occurrences, sparse
     status = {int(g): [] for g in g_uid}  # matched or not, per present frame
     last_h: dict[int, int] = {}
     last_o: dict[int, int] = {}
@@ -224,45 +609,44 @@ def mot_metrics(gt_frames, gt_ids, gt_features, hyp_frames, hyp_ids, hyp_feature
     for fr in frames:
         ga, ha = g_by_f.get(fr, empty), h_by_f.get(fr, empty)
         n, m = ga.size, ha.size
-        if n and m:
-            D = np.asarray(fn(gx[ga], hx[ha]), dtype=float)
-            if D.shape != (n, m):
-                raise ValueError(f"distance: returned shape {D.shape}, expected {(n, m)}")
-        else:
-            D = np.zeros((n, m))
-        with np.errstate(invalid="ignore"):
-            V = np.isfinite(D) & (D <= max_d)
-        np.add.at(tp, (g_inv[ga][:, None], h_inv[ha][None, :]), V.astype(np.int64))
+        pa, pb, pd = _frame_pairs(kind, fn, gx[ga], hx[ha], max_d, f"frame {fr}")
+        tp.add(g_inv[ga][pa], h_inv[ha][pb])
+        codes = pa * max(m, 1) + pb  # sorted, as the pairs are sorted by (a, b)
         gids, hids = gi[ga], hi[ha]
         hpos = {int(h): j for j, h in enumerate(hids)}
         g_used = np.zeros(n, bool)
         h_used = np.zeros(m, bool)
-        pairs = []
+        pairs, dists = [], []
+        keep_a, keep_b = [], []
         for a, g in enumerate(gids):  # 1. keep mutual previous correspondences
             h = last_h.get(int(g))
             if h is not None and last_o.get(h) == int(g) and h in hpos:
-                b = hpos[h]
-                if V[a, b] and not h_used[b]:
+                keep_a.append(a)
+                keep_b.append(hpos[h])
+        if keep_a:
+            pos = _lookup(codes, np.asarray(keep_a, np.int64) * max(m, 1)
+                          + np.asarray(keep_b, np.int64))
+            for a, b, k in zip(keep_a, keep_b, pos.tolist(), strict=True):
+                if k >= 0 and not h_used[b]:
                     pairs.append((a, b))
+                    dists.append(float(pd[k]))
                     g_used[a] = h_used[b] = True
-        ra, rb = np.flatnonzero(~g_used), np.flatnonzero(~h_used)
-        if ra.size and rb.size:  # 2. Hungarian on the rest
-            sub = D[np.ix_(ra, rb)]
-            vs = V[np.ix_(ra, rb)]
-            big = 2.0 * (1.0 + (np.max(sub[vs]) if vs.any() else 0.0)) * min(ra.size, rb.size)
-            r, c = linear_sum_assignment(np.where(vs, sub, big))
-            for a, b in zip(ra[r], rb[c], strict=True):
-                if V[a, b]:
-                    g, h = int(gids[a]), int(hids[b])
-                    if g in last_h and last_h[g] != h:  # 3. mismatch
-                        sw += 1
-                    pairs.append((a, b))
-                    g_used[a] = h_used[b] = True
-        for a, b in pairs:
+        rest = ~g_used[pa] & ~h_used[pb]
+        if np.any(rest):  # 2. Hungarian on the rest, per connected component
+            e = np.flatnonzero(rest)
+            for k in e[_match_frame(pa[e], pb[e], pd[e])].tolist():
+                a, b = int(pa[k]), int(pb[k])
+                g, h = int(gids[a]), int(hids[b])
+                if g in last_h and last_h[g] != h:  # 3. mismatch
+                    sw += 1
+                pairs.append((a, b))
+                dists.append(float(pd[k]))
+                g_used[a] = h_used[b] = True
+        for (a, b), dv in zip(pairs, dists, strict=True):
             g, h = int(gids[a]), int(hids[b])
             last_h[g] = h
             last_o[h] = g
-            dsum += float(D[a, b])
+            dsum += dv
         nm += len(pairs)
         fn_n += n - len(pairs)
         fp_n += m - len(pairs)
@@ -270,11 +654,7 @@ def mot_metrics(gt_frames, gt_ids, gt_features, hyp_frames, hyp_ids, hyp_feature
             status[int(g)].append(bool(g_used[a]))
 
     n_gt, n_hyp = int(gf.size), int(hf.size)
-    if tp.size:
-        r, c = linear_sum_assignment(tp, maximize=True)
-        idtp = int(tp[r, c].sum())
-    else:
-        idtp = 0
+    idtp = _max_weight_matching(*tp.result())
     mt = pt = ml = frag = 0
     for s in status.values():
         s = np.asarray(s, bool)

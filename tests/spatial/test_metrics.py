@@ -256,3 +256,179 @@ def test_bad_input():
                     distance=lambda a, b: np.abs(a[:, None] - b[None]).sum(-1), threshold=0.6)
     assert s.num_matches == 1 and s.motp == pytest.approx(0.6)
     assert isinstance(read_mot(GT_TXT), MOTData)
+
+
+# --------------------------------------------------- scale: gated, sparse association
+#
+# Oracle: a dense reference written out here (every pair's distance in one (n, m) matrix,
+# the Hungarian on the whole frame, a dense IDF1 co-occurrence matrix), the textbook
+# algorithm the gated implementation must reproduce, plus hand-counted large frames.
+
+from scipy.optimize import linear_sum_assignment  # noqa: E402
+
+from ds_jax.spatial import _metrics  # noqa: E402
+
+
+def _dense_reference(gf, gi, gx, hf, hi, hx, dist, max_d):
+    """(matches, misses, false positives, switches, Σ distance, IDTP), all dense."""
+    gf, gi, hf, hi = map(np.asarray, (gf, gi, hf, hi))
+    gu, hu = np.unique(gi), np.unique(hi)
+    tp = np.zeros((gu.size, hu.size), int)
+    last_h, last_o = {}, {}
+    nm = fn = fp = sw = 0
+    dsum = 0.0
+    for fr in sorted(set(gf.tolist()) | set(hf.tolist())):
+        ga, ha = np.flatnonzero(gf == fr), np.flatnonzero(hf == fr)
+        D = dist(gx[ga], hx[ha]) if ga.size and ha.size else np.zeros((ga.size, ha.size))
+        with np.errstate(invalid="ignore"):
+            V = np.isfinite(D) & (D <= max_d)
+        for a, b in zip(*np.nonzero(V), strict=True):
+            tp[np.searchsorted(gu, gi[ga[a]]), np.searchsorted(hu, hi[ha[b]])] += 1
+        used_g, used_h, pairs = set(), set(), []
+        for a in range(ga.size):
+            g = int(gi[ga[a]])
+            h = last_h.get(g)
+            if h is not None and last_o.get(h) == g:
+                bs = [b for b in range(ha.size) if int(hi[ha[b]]) == h]
+                if bs and V[a, bs[0]]:
+                    pairs.append((a, bs[0]))
+                    used_g.add(a)
+                    used_h.add(bs[0])
+        ra = [a for a in range(ga.size) if a not in used_g]
+        rb = [b for b in range(ha.size) if b not in used_h]
+        if ra and rb:
+            sub = D[np.ix_(ra, rb)]
+            vs = V[np.ix_(ra, rb)]
+            big = 2.0 * (1.0 + (sub[vs].max() if vs.any() else 0.0)) * min(len(ra), len(rb))
+            for r, c in zip(*linear_sum_assignment(np.where(vs, sub, big)), strict=True):
+                if vs[r, c]:
+                    a, b = ra[r], rb[c]
+                    g, h = int(gi[ga[a]]), int(hi[ha[b]])
+                    sw += int(g in last_h and last_h[g] != h)
+                    pairs.append((a, b))
+        for a, b in pairs:
+            g, h = int(gi[ga[a]]), int(hi[ha[b]])
+            last_h[g], last_o[h] = h, g
+            dsum += D[a, b]
+        nm += len(pairs)
+        fn += ga.size - len(pairs)
+        fp += ha.size - len(pairs)
+    r, c = linear_sum_assignment(tp, maximize=True)
+    return nm, fn, fp, sw, dsum, int(tp[r, c].sum())
+
+
+def _random_sequence(rng, n_frames=5, boxes=True):
+    ng, nh = int(rng.integers(1, 30)), int(rng.integers(1, 30))
+    home = rng.uniform(0, 200, (ng, 2))
+    gf, gi, gx, hf, hi, hx = [], [], [], [], [], []
+    for t in range(n_frames):
+        for g in range(ng):
+            if rng.random() < 0.8:
+                gf.append(t)
+                gi.append(g)
+                gx.append([*(home[g] + rng.normal(0, 2, 2)), *rng.uniform(8, 30, 2)])
+        for h in range(nh):
+            if rng.random() < 0.7:
+                hf.append(t)
+                hi.append(h)
+                src = home[rng.integers(ng)] if rng.random() < 0.8 else rng.uniform(0, 200, 2)
+                hx.append([*(src + rng.normal(0, 4, 2)), *rng.uniform(8, 30, 2)])
+    gx, hx = np.array(gx).reshape(-1, 4), np.array(hx).reshape(-1, 4)
+    if not boxes:
+        gx, hx = gx[:, :2], hx[:, :2]
+    return gf, gi, gx, hf, hi, hx
+
+
+@pytest.mark.parametrize("paths", ["default", "gated+components", "sparse-lap"])
+def test_gated_association_equals_dense_reference(monkeypatch, paths):
+    if paths != "default":  # force the gating / component / sparse paths on small frames
+        monkeypatch.setattr(_metrics, "DENSE_BLOCK", 1)
+        monkeypatch.setattr(_metrics, "SMALL_ASSIGNMENT", 0)
+    if paths == "sparse-lap":
+        monkeypatch.setattr(_metrics, "DENSE_ASSIGNMENT", 0)
+    rng = np.random.default_rng(11)
+    for trial in range(24):
+        kind = ("iou", "euclidean")[trial % 2]
+        thr = (0.3, 0.6)[trial % 4 // 2] if kind == "iou" else 6.0
+        args = _random_sequence(rng, boxes=kind == "iou")
+        if not args[0]:
+            continue
+        dist = (lambda a, b: 1.0 - iou_matrix(a, b)) if kind == "iou" else (
+            lambda a, b: np.sqrt(((a[:, None] - b[None]) ** 2).sum(-1)))
+        nm, fn, fp, sw, dsum, idtp = _dense_reference(*args, dist,
+                                                      1 - thr if kind == "iou" else thr)
+        s = mot_metrics(*args, distance=kind, threshold=thr)
+        assert (s.num_matches, s.num_misses, s.num_false_positives, s.num_switches,
+                s.idtp) == (nm, fn, fp, sw, idtp), (paths, trial)
+        if nm:
+            assert s.motp == pytest.approx(dsum / nm, rel=1e-12)
+
+
+def test_many_boxes_in_one_frame_never_build_a_dense_matrix():
+    # 3000 boxes on a grid (10 px boxes 20 px apart: no two overlap) in ONE frame; the hyp
+    # boxes are the same ids reversed, every odd one shifted by 1 px (IoU 90/110), every
+    # even one moved far away. Hand count: 1500 matches, 1500 misses, 1500 false
+    # positives, no switch, IDTP 1500. A dense (3000, 3000) float64 matrix alone is 72 MB.
+    import tracemalloc
+
+    n = 3000
+    k = np.arange(n)
+    gx = np.c_[(k % 55) * 20.0, (k // 55) * 20.0, np.full(n, 10.0), np.full(n, 10.0)]
+    hx = gx.copy()
+    hx[:, 0] += 1.0
+    hx[::2, 1] += 1e5
+    tracemalloc.start()
+    try:
+        s = mot_metrics(np.ones(n, int), k, gx, np.ones(n, int), k[::-1].copy(), hx)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert (s.num_matches, s.num_misses, s.num_false_positives, s.num_switches) == (
+        1500, 1500, 1500, 0)
+    assert s.idtp == 1500 and s.motp == pytest.approx(1 - 90 / 110)
+    assert peak < 30e6, f"peak {peak / 1e6:.1f} MB: a dense (n, m) matrix was built"
+
+
+def test_too_many_pairs_in_one_frame_is_refused(monkeypatch, tmp_path, capsys):
+    # 200 identical boxes in gt and hyp: 200 * 200 = 40,000 valid pairs > the limit
+    monkeypatch.setattr(_metrics, "MAX_PAIRS_PER_FRAME", 10_000)
+    n = 200
+    box = np.tile([0.0, 0.0, 10.0, 10.0], (n, 1))
+    with pytest.raises(ValueError, match=r"frame 1: .*MAX_PAIRS_PER_FRAME"):
+        mot_metrics(np.ones(n, int), np.arange(n), box, np.ones(n, int), np.arange(n), box)
+    with pytest.raises(ValueError, match="MAX_PAIRS_PER_FRAME"):
+        mot_metrics(np.ones(n, int), np.arange(n), box[:, :3], np.ones(n, int),
+                    np.arange(n), box[:, :3], distance="euclidean", threshold=1.0)
+    f = tmp_path / "stack.txt"
+    f.write_text("".join(f"1,{i},0,0,10,10\n" for i in range(n)))
+    with pytest.raises(SystemExit) as ex:
+        _cli_mot.main(["mot", str(f), str(f)])
+    assert ex.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "MAX_PAIRS_PER_FRAME" in err[0]
+    # below the limit the same frame is fine: 200 matches
+    monkeypatch.setattr(_metrics, "MAX_PAIRS_PER_FRAME", 40_000)
+    s = mot_metrics(np.ones(n, int), np.arange(n), box, np.ones(n, int), np.arange(n), box)
+    assert s.num_matches == n and s.idtp == n
+
+
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_coord = st.integers(-20, 60).map(float)
+_size = st.sampled_from([-3.0, 0.0, 0.5, 1.0, 4.0, 10.0, 25.0, np.nan, np.inf])
+_boxes = st.lists(st.tuples(_coord, _coord, _size, _size), min_size=1, max_size=40)
+
+
+@settings(max_examples=150, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(g=_boxes, h=_boxes, thr=st.sampled_from([0.05, 0.3, 0.5, 1 / 3, 1.0]))
+def test_iou_gate_finds_exactly_the_dense_valid_pairs(g, h, thr):
+    # integer boxes touch, nest and tie; NaN / inf / zero / negative sizes never match
+    g, h = np.array(g, float), np.array(h, float)
+    with np.errstate(invalid="ignore"):
+        D = 1.0 - iou_matrix(g, h)
+        want = np.argwhere(np.isfinite(D) & (D <= 1 - thr))
+    a, b, d = _metrics._iou_pairs(g, h, 1 - thr, "frame 0")
+    assert np.array_equal(np.c_[a, b], want)
+    assert np.array_equal(d, D[a, b])  # bit-identical distances
