@@ -129,8 +129,12 @@ def _hyper_q(q, w):
     nmat = nmat.at[0, 4].set(2.0).at[4, 0].set(2.0)
 
     lam, v = jnp.linalg.eigh(mm)
-    exact = lam[0] <= 1e-12 * lam[-1]  # (near-)interpolating data: null vector of M
-    lam_c = jnp.maximum(lam, 1e-300)
+    # (near-)interpolating data: the null vector of M. "Near" is relative to the rounding of
+    # M in its dtype (float32: 64 eps = 7.6e-6), below which the generic path divides by
+    # the square root of a rounding-level (or negative) eigenvalue
+    eps = jnp.finfo(q.dtype).eps
+    exact = lam[0] <= jnp.maximum(1e-12, 64.0 * eps) * lam[-1]
+    lam_c = jnp.maximum(lam, eps * lam[-1])
     y = (v * jnp.sqrt(lam_c)[None, :]) @ v.T
     yinv = (v / jnp.sqrt(lam_c)[None, :]) @ v.T
     qm = y @ jnp.linalg.solve(nmat, y)
@@ -140,7 +144,7 @@ def _hyper_q(q, w):
     a_gen = yinv @ u[:, idx]
     a = jnp.where(exact, v[:, 0], a_gen)
     big_a, bb, e = a[0], a[1:4], a[4]
-    big_a = jnp.where(big_a == 0, 1e-300, big_a)
+    big_a = jnp.where(big_a == 0, jnp.finfo(q.dtype).tiny, big_a)
     c = -bb / (2.0 * big_a)
     r = jnp.sqrt(jnp.maximum((bb @ bb - 4.0 * big_a * e) / (4.0 * big_a * big_a), 0.0))
     return c, r
@@ -304,7 +308,7 @@ def _robust_q(q, w, key, threshold, n_hypotheses, rounds, quantile, n_score=1024
         n_far = jnp.zeros(n_rings, q.dtype).at[ring].add(w * far_pt)
         n_inl = 2.0 / phi_k * jnp.zeros(n_rings, q.dtype).at[ring].add(w * pos_pt)
         lam = (float(np.sqrt(2.0 * np.pi)) / (hi - lo)) * jnp.maximum(n_far, 0.0) / jnp.maximum(
-            n_inl, 1e-300)
+            n_inl, jnp.finfo(q.dtype).tiny)
         # inlier posterior of N(0, 1) against the background lam · Φ(-z) (logistic Φ)
         g = jnp.exp(-0.5 * z * z)
         t = g / (g + lam[ring] * jax.nn.sigmoid(-1.702 * z))
@@ -327,7 +331,7 @@ def _cap_rings(q, valid, c, r, band, n_rings):
     near = valid & (jnp.abs(res) <= band)
     u = d / dist[:, None]
     axis = jnp.sum(jnp.where(near[:, None], u, 0.0), axis=0)
-    axis = axis / jnp.maximum(jnp.linalg.norm(axis), 1e-300)
+    axis = axis / jnp.maximum(jnp.linalg.norm(axis), jnp.finfo(q.dtype).tiny)
     cu = u @ axis
     lo = jnp.min(jnp.where(near, cu, jnp.inf))
     hi = jnp.max(jnp.where(near, cu, -jnp.inf))
@@ -572,9 +576,10 @@ def _pad_rows(a, size):
 
 def _to_metres(fr: _Frame, c, r, rms, method, name):
     """Map a normalised fit back in float64 and refuse a non-finite or degenerate result."""
-    center = fr.origin + fr.scale * np.asarray(c, np.float64)
-    radius = fr.scale * float(r)
-    rms = fr.scale * float(rms)
+    with np.errstate(over="ignore", invalid="ignore"):  # checked just below
+        center = fr.origin + fr.scale * np.asarray(c, np.float64)
+        radius = fr.scale * float(r)
+        rms = fr.scale * float(rms)
     if not (np.all(np.isfinite(center)) and np.isfinite(radius) and np.isfinite(rms)
             and radius > 0):
         raise ValueError(f"{name}: the {method!r} fit gave no finite sphere (centre "
