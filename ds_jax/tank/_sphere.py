@@ -624,8 +624,8 @@ def fit_sphere(points, weights=None, method="robust", mask=None, key=None, *, th
     Example:
       >>> u = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, 0, 1.0], [0, -1, 0]])
       >>> f = fit_sphere(u * 0.05 + [5e5, 4e6, 100.0], method="kasa")
-      >>> round(float(f.radius), 9)
-      0.05
+      >>> round(float(f.radius), 6), np.round(f.center, 6).tolist()  # float32 or float64
+      (0.05, [500000.0, 4000000.0, 100.0])
     """
     threshold, n_hypotheses, rounds = _check_options(method, threshold, n_hypotheses, rounds)
     fr = _check_one(points, weights, mask)

@@ -300,3 +300,20 @@ def test_robust_key_determinism():
     g = fit_sphere(pp, mask=np.arange(128) < 40, key=k)
     np.testing.assert_allclose(np.asarray(g.center), np.asarray(f1.center), atol=1e-10)
     np.testing.assert_allclose(float(g.radius), float(f1.radius), rtol=1e-10)
+
+
+def test_batch_threshold_matches_single():
+    """A metric threshold is converted per set (each its own frame) and traced: the batch
+    equals set-by-set fits, and a second threshold value does not recompile."""
+    p = np.stack([_noisy_with_outliers(2), _noisy_with_outliers(3) * 2.0 + 1e4])
+    keys = jax.random.split(jax.random.key(0), 2)
+    batch = fit_sphere_batch(p, method="robust", threshold=0.03, key=jax.random.key(0))
+    for i in range(2):
+        one = fit_sphere(p[i], method="robust", threshold=0.03, key=keys[i])
+        np.testing.assert_allclose(np.asarray(batch.center[i]), np.asarray(one.center),
+                                   rtol=0, atol=1e-9)
+        np.testing.assert_allclose(float(batch.radius[i]), float(one.radius), rtol=1e-9)
+        assert np.array_equal(np.asarray(batch.inliers[i]), np.asarray(one.inliers))
+    before = fit_sphere_core._cache_size()
+    fit_sphere(p[0], method="robust", threshold=0.05, key=keys[0])
+    assert fit_sphere_core._cache_size() == before
