@@ -430,8 +430,8 @@ def _real(values, what: str) -> np.ndarray:
     except (TypeError, ValueError):  # ragged nested lists
         arr = None
     if arr is not None and arr.dtype.kind == "O":
-        try:
-            arr = arr.astype(np.float64)
+        try:  # None would become NaN
+            arr = None if any(v is None for v in arr.flat) else arr.astype(np.float64)
         except (TypeError, ValueError):
             arr = None
     if arr is not None and arr.dtype.kind == "c":

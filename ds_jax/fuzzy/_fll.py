@@ -189,6 +189,7 @@ class _Var:
         self.range = [-math.inf, math.inf]
         self.terms: list = []  # (Term, params)
         self.term_lines: dict[str, int] = {}  # term name -> line of its first declaration
+        self.formulas: list = []  # (term name, Expression, line) of Function terms
         self.aggregation = None
         self.defuzzifier = None
         self.resolution = None
@@ -379,6 +380,7 @@ def _var_key(v: _Var, key, value, ln, dialect, duplicate_terms="error"):
             except FllError as e:
                 raise FllError(f"in Function term {tname!r}: {e.base}", ln, e.token) from None
             v.terms.append((Term(tname, kname, expr), np.zeros((0,), np.float64)))
+            v.formulas.append((tname, expr, ln))
             return
         nums = [_number(t, ln) for t in rest.split()]
         _check_term_numbers(kname, tname, nums, ln)
@@ -547,6 +549,13 @@ def _build(name, description, inputs, outputs, blocks, dialect, default_resoluti
                 v.term_index[t.name] = k
     in_index = {v.name: k for k, v in enumerate(inputs)}
     out_index = {v.name: k for k, v in enumerate(outputs)}
+    known = {*in_index, *out_index, "x"}  # what a Function formula may read
+    for v in inputs + outputs:
+        for tname, expr, ln in v.formulas:
+            unknown = [n for n in expr.variables if n not in known]
+            if unknown:
+                raise FllError(f"Function term {tname!r} reads {unknown[0]!r}, which is not a "
+                               "variable of the engine (inputs, outputs or x)", ln, unknown[0])
     in_vars, in_params = [], []
     for v in inputs:
         in_vars.append(InputVariable(v.name, tuple(t for t, _ in v.terms), v.enabled,
