@@ -211,6 +211,7 @@ def _cmd_frame(args) -> int:
 
 
 def _cmd_run(args) -> int:
+    from ._io import data_warnings_as_lines
     from ._stream import EGOMOTION_SOURCES, run_sequence
 
     folder = pathlib.Path(args.folder)
@@ -221,11 +222,14 @@ def _cmd_run(args) -> int:
     if ego not in EGOMOTION_SOURCES:
         _check_file(ego, "trajectory file")
     det = _detector(args)
-    summary = run_sequence(folder, det, out_jsonl=args.out, intrinsics=kin,
-                           layout=args.layout, window=args.window, capacity=args.capacity,
-                           tracker=args.tracker, egomotion=ego, horizons=tuple(args.horizons),
-                           max_frames=args.max_frames, progress=not args.no_progress,
-                           mot_out=args.mot, video=args.video, video_fps=args.video_fps)
+    with data_warnings_as_lines():
+        summary = run_sequence(folder, det, out_jsonl=args.out, intrinsics=kin,
+                               layout=args.layout, window=args.window,
+                               capacity=args.capacity, tracker=args.tracker, egomotion=ego,
+                               horizons=tuple(args.horizons), max_frames=args.max_frames,
+                               progress=not args.no_progress,
+                               mot_out=args.mot, video=args.video,
+                               video_fps=args.video_fps)
     print(f"{summary.n_frames} frame(s), {summary.n_tokens} token(s), {summary.n_tracked} "
           f"tracked, {summary.n_alerts} frame(s) with a stop alert, "
           f"{summary.seconds:.2f} s -> {args.out}"

@@ -13,7 +13,8 @@ per line (``mota 0.750000``) and, with ``--json``, written as an object with ``m
 ``motp``, ``idf1``, ``num_switches``, ``num_false_positives``, ``num_misses`` and the rest of
 :class:`~ds_jax.spatial._metrics.MOTSummary`, plus the inputs and settings.
 
-Errors in the user's files or values raise ``FileNotFoundError``/``ValueError``;
+Questionable rows (boxes of zero or negative size) give one ``warning: ...`` line each
+file on stderr. Errors in the user's files or values raise ``FileNotFoundError``/``ValueError``;
 ``ds_jax.cli.main`` turns them into one ``ds-jax: error: ...`` line and exit status 2
 (:func:`main` here does the same for standalone use).
 """
@@ -26,6 +27,7 @@ import math
 import pathlib
 
 from .._util import standalone_main
+from ._io import data_warnings_as_lines
 from ._metrics import DISTANCES, evaluate_mot, read_mot
 
 _PRINT = ("mota", "motp", "idf1", "idp", "idr", "num_switches", "num_false_positives",
@@ -69,7 +71,8 @@ def _fmt(v) -> str:
 
 
 def _cmd_mot(args) -> int:
-    gt, hyp = read_mot(args.gt), read_mot(args.hyp)
+    with data_warnings_as_lines():
+        gt, hyp = read_mot(args.gt), read_mot(args.hyp)
     res = evaluate_mot(gt, hyp, distance=args.distance, threshold=args.threshold)
     d = res.as_dict()
     for k in _PRINT:

@@ -10,7 +10,8 @@ GT and EST are TUM trajectory files (``timestamp tx ty tz qx qy qz qw``). Statis
 the translational error (metres) are printed one per line (``rmse 0.013470``) and, with
 ``--json``, written as ``{"rmse", "mean", "median", "max", "std", "min", "n", ...}``.
 
-Errors in the user's files or values raise ``FileNotFoundError``/``ValueError``;
+Rows with an already seen timestamp are dropped with one ``warning: ...`` line per file
+on stderr. Errors in the user's files or values raise ``FileNotFoundError``/``ValueError``;
 ``ds_jax.cli.main`` turns them into one ``ds-jax: error: ...`` line and exit status 2
 (:func:`main` here does the same for standalone use).
 """
@@ -22,6 +23,7 @@ import json
 import pathlib
 
 from .._util import positive_int, standalone_main
+from ._io import data_warnings_as_lines
 from ._trajectory import ALIGNMENTS, TRAJ_MAX_DIFFERENCE, ate, rpe
 
 _ORDER = ("rmse", "mean", "median", "std", "min", "max")
@@ -90,13 +92,15 @@ def _report(args, result, extra: dict) -> int:
 
 
 def _cmd_ate(args) -> int:
-    res = ate(args.gt, args.est, align=args.align, max_difference=args.max_diff)
+    with data_warnings_as_lines():
+        res = ate(args.gt, args.est, align=args.align, max_difference=args.max_diff)
     return _report(args, res, {"metric": "ate"})
 
 
 def _cmd_rpe(args) -> int:
-    res = rpe(args.gt, args.est, delta=args.delta, align=args.align,
-              all_pairs=args.all_pairs, max_difference=args.max_diff)
+    with data_warnings_as_lines():
+        res = rpe(args.gt, args.est, delta=args.delta, align=args.align,
+                  all_pairs=args.all_pairs, max_difference=args.max_diff)
     return _report(args, res, {"metric": "rpe", "delta": args.delta,
                                "all_pairs": bool(args.all_pairs)})
 

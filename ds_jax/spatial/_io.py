@@ -24,6 +24,7 @@ it only feeds the JAX code.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import os
@@ -42,6 +43,76 @@ REDWOOD_FRAME_RATE = 30.0  # Hz, assumed: the Redwood layout stores no timestamp
 ASSOCIATE_MAX_DIFFERENCE = 0.02  # s, TUM associate.py default
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 _ROT_TOL = 1e-5  # |RᵀR - I| accepted for poses read from files (4-6 decimal quaternions)
+_INT64_MAX = 2**63 - 1
+
+
+class DataWarning(UserWarning):
+    """A reader kept going past questionable rows (each reader warns once per file, with a
+    count): rows of an already seen TUM timestamp dropped, MOT boxes of zero or negative
+    size kept (they never match under the IoU distance)."""
+
+
+@contextlib.contextmanager
+def data_warnings_as_lines(stream=None):
+    """Within the block, each :class:`DataWarning` is printed at once as one line
+    ``warning: ...`` on ``stream`` (default ``sys.stderr``) instead of Python's two-line
+    format (the CLIs use it); other warnings are shown as usual."""
+    import sys
+    import warnings
+
+    with warnings.catch_warnings():
+        shown = warnings.showwarning
+        warnings.simplefilter("always", DataWarning)
+
+        def show(message, category, filename, lineno, file=None, line=None):
+            if issubclass(category, DataWarning):
+                print(f"warning: {' '.join(str(message).split())}", file=stream or sys.stderr)
+            else:
+                shown(message, category, filename, lineno, file, line)
+
+        warnings.showwarning = show
+        yield
+
+
+def _is_file(path: pathlib.Path) -> bool:
+    """``path.is_file()`` that answers False for names the OS rejects (too long, NUL)."""
+    try:
+        return path.is_file()
+    except (OSError, ValueError):
+        return False
+
+
+def _require_file(path: PathLike, what: str) -> pathlib.Path:
+    """The path of an existing regular file, else FileNotFoundError (missing) or
+    ValueError (a directory, device or unusable name), naming the path."""
+    p = pathlib.Path(path)
+    if _is_file(p):
+        return p
+    try:
+        exists = p.exists()
+    except (OSError, ValueError):
+        exists = False
+    if exists:
+        raise ValueError(f"{p}: not a regular file (a directory or device); expected a "
+                         f"{what}")
+    raise FileNotFoundError(2, f"no such {what}", str(p))
+
+
+def _read_lines(path: pathlib.Path) -> list[str]:
+    """The file's lines, decoded as UTF-8 (undecodable bytes become U+FFFD)."""
+    try:
+        return path.read_bytes().decode("utf-8", errors="replace").splitlines()
+    except OSError as e:
+        raise ValueError(f"{path}: cannot be read ({e.strerror or e})") from None
+
+
+def _warn_dropped(path, n_dup: int, first_line: int, what: str) -> None:
+    if n_dup:
+        import warnings
+
+        warnings.warn(f"{path}: {n_dup} {what} with an already seen timestamp dropped (the "
+                      f"first on line {first_line}); the earliest row of each timestamp is "
+                      "kept", DataWarning, stacklevel=3)
 
 
 # ------------------------------------------------------------------------ intrinsics
@@ -169,10 +240,8 @@ def read_frame(rgb_path: PathLike, depth_path: PathLike, depth_scale: float,
             and depth_scale > 0):
         raise ValueError(f"depth_scale: expected a positive number of units per metre, "
                          f"got {depth_scale!r}")
-    rgb_path, depth_path = pathlib.Path(rgb_path), pathlib.Path(depth_path)
-    for p in (rgb_path, depth_path):
-        if not p.is_file():
-            raise FileNotFoundError(2, "no such image file", str(p))
+    rgb_path = _require_file(rgb_path, "image file")
+    depth_path = _require_file(depth_path, "image file")
     bgr = cv2.imread(str(rgb_path), cv2.IMREAD_COLOR)
     if bgr is None:
         raise ValueError(f"{rgb_path}: not a readable image (unknown format?)")
@@ -197,16 +266,22 @@ def read_tum_list(path: PathLike) -> tuple[np.ndarray, list[str]]:
     """Reads a TUM ``rgb.txt``/``depth.txt``: ``timestamp filename`` per line.
 
     Blank lines and lines starting with ``#`` are skipped; extra columns are ignored.
+    A line whose timestamp is already on an earlier line is dropped (the first is kept, as
+    the nearest-time association would pick it), with one :class:`DataWarning` per file
+    giving the count and the first such line.
 
     Returns:
         timestamps: (N,) float64 seconds, in file order. filenames: N relative paths.
+
+    Raises:
+        FileNotFoundError: no such file. ValueError: a line that is not ``timestamp
+        filename`` or a non-finite timestamp (file, line and value named).
     """
-    path = pathlib.Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(2, "no such file", str(path))
+    path = _require_file(path, "file")
     stamps, names = [], []
-    for k, line in enumerate(path.read_text(encoding="utf-8", errors="replace").splitlines(),
-                             1):
+    seen: set[float] = set()
+    n_dup, first_dup = 0, 0
+    for k, line in enumerate(_read_lines(path), 1):
         s = line.strip()
         if not s or s.startswith("#"):
             continue
@@ -219,8 +294,14 @@ def read_tum_list(path: PathLike) -> tuple[np.ndarray, list[str]]:
             raise ValueError(f"{path}:{k}: timestamp {parts[0]!r} is not a number") from None
         if not math.isfinite(t):
             raise ValueError(f"{path}:{k}: timestamp must be finite, got {parts[0]!r}")
+        if t in seen:
+            n_dup += 1
+            first_dup = first_dup or k
+            continue
+        seen.add(t)
         stamps.append(t)
         names.append(parts[1])
+    _warn_dropped(path, n_dup, first_dup, "line(s)")
     return np.asarray(stamps, dtype=np.float64), names
 
 
@@ -297,10 +378,14 @@ def quaternion_to_matrix(q) -> np.ndarray:
     q = np.asarray(q, dtype=np.float64)
     if q.shape[-1:] != (4,):
         raise ValueError(f"q: expected shape (..., 4) (qx, qy, qz, qw), got {q.shape}")
-    n = np.linalg.norm(q, axis=-1, keepdims=True)
-    if not np.all(np.isfinite(q)) or np.any(n < 1e-12):
+    if not np.all(np.isfinite(q)):
         raise ValueError("q: quaternions must be finite and non-zero")
-    x, y, z, w = np.moveaxis(q / n, -1, 0)
+    m = np.max(np.abs(q), axis=-1, keepdims=True)  # scale first: no overflow / underflow
+    qs = q / np.where(m > 0, m, 1.0)
+    n = m * np.linalg.norm(qs, axis=-1, keepdims=True)
+    if np.any(n < 1e-12):
+        raise ValueError("q: quaternions must be finite and non-zero")
+    x, y, z, w = np.moveaxis(qs / np.linalg.norm(qs, axis=-1, keepdims=True), -1, 0)
     return np.stack([
         np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
         np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
@@ -386,18 +471,22 @@ def check_poses(poses, name: str = "poses", tol: float = _ROT_TOL) -> np.ndarray
 def read_tum_trajectory(path: PathLike) -> Trajectory:
     """Reads a TUM trajectory file ``timestamp tx ty tz qx qy qz qw`` (``#`` comments).
 
-    Separators may be spaces, tabs or commas. Quaternions are normalised.
+    Separators may be spaces, tabs or commas. Quaternions are normalised. A row whose
+    timestamp is already on an earlier row is dropped (the first is kept: evo's nearest-stamp
+    association picks the first of equal stamps too, so results against the longer
+    trajectory are unchanged, and a duplicated pose is no longer counted twice), with one
+    :class:`DataWarning` per file giving the count and the first such line (TUM's own
+    ``fr2/desk`` ground truth has one).
 
     Raises:
         FileNotFoundError; ValueError naming the line for a malformed row, a zero
-        quaternion, or no poses.
+        quaternion (norm < 1e-12), or no poses.
     """
-    path = pathlib.Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(2, "no such trajectory file", str(path))
+    path = _require_file(path, "trajectory file")
     rows = []
-    for k, line in enumerate(path.read_text(encoding="utf-8", errors="replace").splitlines(),
-                             1):
+    seen: set[float] = set()
+    n_dup, first_dup = 0, 0
+    for k, line in enumerate(_read_lines(path), 1):
         s = line.strip()
         if not s or s.startswith("#"):
             continue
@@ -411,11 +500,18 @@ def read_tum_trajectory(path: PathLike) -> Trajectory:
             raise ValueError(f"{path}:{k}: not a row of numbers: {s!r}") from None
         if not all(math.isfinite(v) for v in vals):
             raise ValueError(f"{path}:{k}: values must be finite: {s!r}")
-        if math.sqrt(sum(v * v for v in vals[4:])) < 1e-12:
+        qmax = max(abs(v) for v in vals[4:])
+        if qmax == 0 or qmax * math.sqrt(sum((v / qmax) ** 2 for v in vals[4:])) < 1e-12:
             raise ValueError(f"{path}:{k}: zero quaternion")
+        if vals[0] in seen:
+            n_dup += 1
+            first_dup = first_dup or k
+            continue
+        seen.add(vals[0])
         rows.append(vals)
     if not rows:
         raise ValueError(f"{path}: no poses (expected lines 'timestamp tx ty tz qx qy qz qw')")
+    _warn_dropped(path, n_dup, first_dup, "pose row(s)")
     a = np.asarray(rows, dtype=np.float64)
     return Trajectory(timestamps=a[:, 0].copy(), poses=pose_matrix(a[:, 1:4], a[:, 4:8]))
 
@@ -438,13 +534,14 @@ def read_redwood_log(path: PathLike) -> tuple[np.ndarray, np.ndarray]:
 
     Returns:
         meta: (N, 3) int64. poses: (N, 4, 4) float64.
+
+    Raises:
+        FileNotFoundError: no such file. ValueError: not blocks of 5 lines, a metadata line
+        that is not 3 int64 integers, a matrix row that is not 4 numbers, or a matrix that is
+        not a finite rigid transform (line or block named).
     """
-    path = pathlib.Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(2, "no such .log file", str(path))
-    lines = [(k, ln.strip()) for k, ln in
-             enumerate(path.read_text(encoding="utf-8", errors="replace").splitlines(), 1)
-             if ln.strip()]
+    path = _require_file(path, ".log file")
+    lines = [(k, ln.strip()) for k, ln in enumerate(_read_lines(path), 1) if ln.strip()]
     if not lines or len(lines) % 5:
         raise ValueError(f"{path}: expected blocks of 5 lines (metadata + 4 matrix rows), "
                          f"got {len(lines)} non-empty lines")
@@ -459,6 +556,9 @@ def read_redwood_log(path: PathLike) -> tuple[np.ndarray, np.ndarray]:
         if len(m) != 3:
             raise ValueError(f"{path}:{k}: expected a metadata line of 3 integers, got "
                              f"{head!r}")
+        if max(abs(v) for v in m) > _INT64_MAX:
+            raise ValueError(f"{path}:{k}: metadata integers must fit in int64 (|v| < 2**63),"
+                             f" got {head!r}")
         rows = []
         for k2, row in lines[b + 1:b + 5]:
             try:
@@ -545,13 +645,17 @@ class RGBDSequence(Sequence[Frame]):
 
 def _require_dir(folder: PathLike) -> pathlib.Path:
     folder = pathlib.Path(folder)
-    if not folder.is_dir():
+    try:
+        ok = folder.is_dir()
+    except (OSError, ValueError):
+        ok = False
+    if not ok:
         raise FileNotFoundError(2, "no such RGB-D folder", str(folder))
     return folder
 
 
 def _require_files(paths, what: str):
-    missing = [str(p) for p in paths if not p.is_file()]
+    missing = [str(p) for p in paths if not _is_file(p)]
     if missing:
         more = f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""
         raise FileNotFoundError(2, f"{what} listed but missing{more}", missing[0])
@@ -580,7 +684,7 @@ def open_tum_rgbd(folder: PathLike, max_difference: float = ASSOCIATE_MAX_DIFFER
     _require_files(rgb, "colour image")
     _require_files(dep, "depth image")
     gt_path = folder / "groundtruth.txt"
-    gt = read_tum_trajectory(gt_path) if gt_path.is_file() else None
+    gt = read_tum_trajectory(gt_path) if _is_file(gt_path) else None
     return RGBDSequence(rgb, dep, t_rgb[ia].copy(), float(depth_scale), "tum", gt)
 
 
@@ -616,7 +720,7 @@ def open_redwood(folder: PathLike, depth_scale: float = REDWOOD_DEPTH_SCALE,
     ts = np.arange(len(stems), dtype=np.float64) / float(frame_rate)
     gt = None
     log = folder / "trajectory.log"
-    if log.is_file():
+    if _is_file(log):
         _, P = read_redwood_log(log)
         if len(P) != len(stems):
             raise ValueError(f"{log}: {len(P)} poses for {len(stems)} frames")
@@ -630,7 +734,7 @@ def open_rgbd(folder: PathLike, layout: str = "auto", **kwargs) -> RGBDSequence:
     ``depth.txt`` exist, ``"redwood"`` when ``color/`` and ``depth/`` exist."""
     folder = _require_dir(folder)
     if layout == "auto":
-        if (folder / "rgb.txt").is_file() and (folder / "depth.txt").is_file():
+        if _is_file(folder / "rgb.txt") and _is_file(folder / "depth.txt"):
             layout = "tum"
         elif (folder / "color").is_dir() and (folder / "depth").is_dir():
             layout = "redwood"

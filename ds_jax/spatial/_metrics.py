@@ -57,6 +57,8 @@ NumPy 2).
 
 from __future__ import annotations
 
+import array
+import math
 import pathlib
 from collections.abc import Callable
 from typing import NamedTuple
@@ -692,6 +694,12 @@ def evaluate_mot(gt: MOTData, hyp: MOTData, *, distance: str | Callable = "iou",
                                  "(8-10); this file has none or only -1 (2D MOTChallenge)")
         gfeat, hfeat = gt.xyz, hyp.xyz
     else:
+        if distance == "iou":
+            for name, d in (("gt", gt), ("hyp", hyp)):
+                if d.frame.size and np.all(d.box == -1):
+                    raise ValueError(f"{name}: the IoU distance needs boxes (columns 3-6); "
+                                     "this file has only -1 (no box): use the euclidean "
+                                     "distance on x, y, z")
         gfeat, hfeat = gt.box, hyp.box
     return mot_metrics(gt.frame, gt.id, gfeat, hyp.frame, hyp.id, hfeat, distance=distance,
                        threshold=threshold)
@@ -734,20 +742,31 @@ def read_mot(source) -> MOTData:
     whitespace separate values; blank lines and ``#`` comments are skipped. Missing columns:
     ``conf`` = 1, ``x, y, z`` = NaN. Columns past the 10th are ignored. (MOT16/17 ground
     truth puts class and visibility in columns 8-9: do not use ``"euclidean"`` on those.)
+    Frame and id are integers of magnitude <= 2**53 (exact in float64). A box of zero or
+    negative width or height is kept, with one :class:`~ds_jax.spatial._io.DataWarning` per
+    file giving the count and the first line (such a box never matches under ``"iou"``);
+    the box ``-1, -1, -1, -1`` (no box, as :func:`write_mot` writes for 3D-only rows) is
+    not counted.
 
     Raises:
-        FileNotFoundError: no such file. ValueError: a malformed row (its line number named),
-        non-integer frame or id, duplicate (frame, id).
+        FileNotFoundError: no such file. ValueError: a malformed row, NaN or inf, a
+        non-integer or out-of-range frame or id (file, line and value named), duplicate
+        (frame, id).
     """
+    from ._io import DataWarning, _read_lines, _require_file
+
     if isinstance(source, pathlib.Path) or (isinstance(source, str) and "\n" not in source):
-        p = pathlib.Path(source)
-        if not p.is_file():
-            raise FileNotFoundError(2, "no such file", str(p))
-        text, where = p.read_text(encoding="utf-8", errors="replace"), str(p)
+        p = _require_file(source, "file")
+        lines, where = _read_lines(p), str(p)
+    elif isinstance(source, str):
+        lines, where = source.splitlines(), "<text>"
     else:
-        text, where = str(source), "<text>"
-    rows = []
-    for ln, line in enumerate(text.splitlines(), 1):
+        raise TypeError(f"source: expected a path or the file's text, got "
+                        f"{type(source).__name__}")
+    buf = array.array("d")
+    line_of: list[int] = []
+    n_bad, first_bad = 0, 0
+    for ln, line in enumerate(lines, 1):
         s = line.split("#", 1)[0].strip()
         if not s:
             continue
@@ -755,21 +774,49 @@ def read_mot(source) -> MOTData:
         try:
             vals = [float(t) for t in toks]
         except ValueError:
-            raise ValueError(f"{where}:{ln}: not a row of numbers: {line.strip()!r}") from None
+            raise ValueError(f"{where}:{ln}: not a row of numbers: {line.strip()[:80]!r}") \
+                from None
         if len(vals) < 6:
             raise ValueError(f"{where}:{ln}: expected at least 6 columns (frame, id, bb_left, "
                              f"bb_top, bb_width, bb_height), got {len(vals)}")
         vals = vals[:10]
-        if vals[0] != round(vals[0]) or vals[1] != round(vals[1]):
-            raise ValueError(f"{where}:{ln}: frame and id must be integers, got {toks[:2]}")
-        if not all(np.isfinite(vals)):
+        if not all(math.isfinite(v) for v in vals):
             raise ValueError(f"{where}:{ln}: NaN or inf in a row")
-        rows.append(vals + [np.nan] * (10 - len(vals)))
-    a = np.asarray(rows, dtype=float).reshape(-1, 10)
+        for name, v, tok in (("frame", vals[0], toks[0]), ("id", vals[1], toks[1])):
+            if v != round(v):
+                raise ValueError(f"{where}:{ln}: frame and id must be integers, got "
+                                 f"{name} {tok[:40]!r}")
+            try:
+                exact = int(tok)  # an integer literal: its exact value, not the float's
+            except ValueError:
+                exact = v
+            if abs(exact) > MAX_INDEX:
+                raise ValueError(f"{where}:{ln}: {name} {tok[:40]} is out of range (integers "
+                                 f"of magnitude <= 2**53 = {MAX_INDEX})")
+        if (vals[4] <= 0 or vals[5] <= 0) and vals[2:6] != [-1.0, -1.0, -1.0, -1.0]:
+            n_bad += 1
+            first_bad = first_bad or ln
+        buf.extend(vals + [math.nan] * (10 - len(vals)))
+        line_of.append(ln)
+    if n_bad:
+        import warnings
+
+        warnings.warn(f"{where}: {n_bad} box(es) of zero or negative width or height (the "
+                      f"first on line {first_bad}); they never match under the IoU distance",
+                      DataWarning, stacklevel=2)
+    a = np.frombuffer(buf, dtype=float).reshape(-1, 10) if len(buf) else np.zeros((0, 10))
     conf = np.where(np.isnan(a[:, 6]), 1.0, a[:, 6])
     data = MOTData(frame=a[:, 0].astype(np.int64), id=a[:, 1].astype(np.int64),
                    box=a[:, 2:6].copy(), conf=conf, xyz=a[:, 7:10].copy())
-    _check_rows(data.frame, data.id, data.box, where)
+    if data.frame.size:
+        key = np.stack([data.frame, data.id], axis=1)
+        _, first, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
+        dup = np.flatnonzero(first[inv.reshape(-1)] != np.arange(key.shape[0]))
+        if dup.size:
+            k = int(dup[0])
+            raise ValueError(f"{where}:{line_of[k]}: id {data.id[k]} appears more than once "
+                             f"in frame {data.frame[k]} (first on line "
+                             f"{line_of[int(first[inv.reshape(-1)[k]])]})")
     return data
 
 

@@ -440,3 +440,65 @@ def test_intrinsics_presets():
         Intrinsics(525.0, 525.0, 1.0, 1.0, width=640.0).check()
     with pytest.raises(ValueError, match="distortion"):
         Intrinsics(525.0, 525.0, 1.0, 1.0, distortion=(0.0,)).check()
+
+
+# ------------------------------------------------- questionable rows (issue 18 item 13)
+
+
+def test_duplicate_tum_timestamps_are_dropped_with_one_warning(tmp_path):
+    from ds_jax.spatial._io import DataWarning
+    from ds_jax.spatial._trajectory import ate
+
+    lst = tmp_path / "rgb.txt"
+    lst.write_text("# timestamp filename\n1.0 rgb/a.png\n2.0 rgb/b.png\n1.0 rgb/a.png\n"
+                   "2.0 rgb/c.png\n3.0 rgb/d.png\n")
+    with pytest.warns(DataWarning, match=r"rgb\.txt: 2 line\(s\) with an already seen "
+                                         r"timestamp dropped \(the first on line 4\)") as rec:
+        t, names = read_tum_list(lst)
+    assert len(rec) == 1
+    assert t.tolist() == [1.0, 2.0, 3.0] and names == ["rgb/a.png", "rgb/b.png", "rgb/d.png"]
+    # a trajectory: a pose repeated at t=1 used to be counted twice in the ATE
+    gt = tmp_path / "gt.txt"
+    est = tmp_path / "est.txt"
+    gt.write_text("".join(f"{k}.0 {k}.0 0 0 0 0 0 1\n" for k in range(5)))
+    # estimate: exact except t=1 (off by 3 m in z, hand value); that row is repeated
+    rows = [f"{k}.0 {k}.0 0 {3.0 if k == 1 else 0.0} 0 0 0 1\n" for k in range(5)]
+    est.write_text("".join(rows[:2] + [rows[1]] + rows[2:]))
+    with pytest.warns(DataWarning, match=r"est\.txt: 1 pose row\(s\) .* line 3"):
+        tr = read_tum_trajectory(est)
+    assert tr.timestamps.tolist() == [0.0, 1.0, 2.0, 3.0, 4.0]
+    with pytest.warns(DataWarning):
+        res = ate(gt, est, align="none")
+    assert res.errors.size == 5  # not 6
+    assert res.stats.rmse == pytest.approx(np.sqrt(9.0 / 5))
+    # a second pose at an already seen time: the first one is kept
+    est.write_text("".join(rows[:2] + ["1.0 1.0 0 0 0 0 0 1\n"] + rows[2:]))
+    with pytest.warns(DataWarning):
+        tr = read_tum_trajectory(est)
+    assert tr.poses[1][2, 3] == 3.0
+
+
+def test_quaternions_of_extreme_magnitude_keep_their_rotation():
+    # |q| = 1e200 overflowed to inf in the norm and gave the identity (silently wrong)
+    want = Rotation.from_quat([0.0, 0.0, 1.0, 1.0]).as_matrix()
+    for scale in (1e200, 1e150, 1e-10, 1.0):
+        np.testing.assert_allclose(quaternion_to_matrix([0.0, 0.0, scale, scale]), want,
+                                   atol=1e-15)
+    with pytest.raises(ValueError, match="non-zero"):
+        quaternion_to_matrix([0.0, 0.0, 1e-200, 0.0])  # norm < 1e-12 counts as zero
+
+
+def test_readers_refuse_out_of_range_numbers_and_bad_paths(tmp_path):
+    log = tmp_path / "t.log"
+    log.write_text("0 0 99999999999999999999\n1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n")
+    with pytest.raises(ValueError, match=r"t\.log:1: metadata integers must fit in int64"):
+        read_redwood_log(log)  # was an OverflowError from numpy
+    long = tmp_path / ("x" * 4000)
+    for reader in (read_tum_list, read_tum_trajectory, read_redwood_log):
+        with pytest.raises(FileNotFoundError):  # was OSError: File name too long
+            reader(long)
+        with pytest.raises(ValueError, match="not a regular file"):
+            reader(tmp_path)  # a directory: not "no such file"
+    bad = tmp_path / "latin1.txt"
+    bad.write_bytes(b"1.0 caf\xe9.png\n")  # not UTF-8: decoded with U+FFFD, not a crash
+    assert read_tum_list(bad)[1] == ["caf\ufffd.png"]

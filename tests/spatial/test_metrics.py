@@ -432,3 +432,54 @@ def test_iou_gate_finds_exactly_the_dense_valid_pairs(g, h, thr):
     a, b, d = _metrics._iou_pairs(g, h, 1 - thr, "frame 0")
     assert np.array_equal(np.c_[a, b], want)
     assert np.array_equal(d, D[a, b])  # bit-identical distances
+
+
+# ------------------------------------------------- questionable rows (issue 18 item 13)
+
+
+def test_read_mot_refuses_frames_and_ids_beyond_int64_precision(tmp_path):
+    # 1e20 overflowed int64 silently (became -9223372036854775808); inf raised OverflowError
+    p = tmp_path / "big.txt"
+    p.write_text("1,1,0,0,10,10\n1e20,2,0,0,10,10\n")
+    with pytest.raises(ValueError, match=r"big\.txt:2: frame 1e20 is out of range"):
+        read_mot(p)
+    with pytest.raises(ValueError, match=r"<text>:1: id 9007199254740993 is out of range"):
+        read_mot("1,9007199254740993,0,0,10,10\n")
+    assert read_mot("1,9007199254740992,0,0,10,10\n").id[0] == 2**53  # the largest
+    with pytest.raises(ValueError, match=r"<text>:1: NaN or inf"):
+        read_mot("inf,1,0,0,10,10\n")
+    with pytest.raises(ValueError, match=r"<text>:1: NaN or inf"):
+        read_mot("1,nan,0,0,10,10\n")
+    with pytest.raises(ValueError, match=r"frames must be integers of magnitude <= 2\*\*53"):
+        mot_metrics([1e20], [1], [[0, 0, 1, 1]], [1], [1], [[0, 0, 1, 1]])
+
+
+def test_read_mot_warns_once_about_boxes_of_no_size(tmp_path):
+    from ds_jax.spatial._io import DataWarning
+
+    rows = ("1,1,0,0,10,0\n"  # zero height
+            "1,2,0,0,-5,8\n"  # negative width
+            "1,3,-1,-1,-1,-1,1,0.5,0,0\n"  # the 'no box' marker of write_mot: not counted
+            "1,4,0,0,10,10\n")
+    with pytest.warns(DataWarning, match=r"<text>: 2 box\(es\) of zero or negative width "
+                                         r"or height \(the first on line 1\)") as rec:
+        d = read_mot(rows)
+    assert len(rec) == 1 and d.box.shape == (4, 4)  # one warning, the rows are kept
+    # such a box never matches itself under IoU (hand count: only id 4 matches)
+    s = evaluate_mot(d, d)
+    assert s.num_matches == 1 and s.num_misses == 3
+    with pytest.raises(ValueError, match=r"<text>:3: id 7 appears more than once in frame "
+                                         r"2 \(first on line 1\)"):
+        read_mot("2,7,0,0,1,1\n2,8,0,0,1,1\n2,7,5,5,1,1\n")
+    only3d = read_mot("1,1,-1,-1,-1,-1,1,0,0,1\n")
+    with pytest.raises(ValueError, match="IoU distance needs boxes"):
+        evaluate_mot(only3d, only3d)
+
+
+def test_cli_prints_each_data_warning_as_one_line(tmp_path, capsys):
+    g = tmp_path / "gt.txt"
+    g.write_text("1,1,0,0,10,10\n1,2,0,0,0,0\n")
+    assert _cli_mot.main(["mot", str(g), str(g)]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"warning: {g}: 1 box(es) of zero or negative width or height (the first "
+                   "on line 2); they never match under the IoU distance"] * 2
