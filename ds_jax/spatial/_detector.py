@@ -343,6 +343,10 @@ class YoloDetector:
                 if len(heads) != len(self.output_names):
                     raise ValueError(f"cfg: {len(heads)} [yolo] sections but the model has "
                                      f"{len(self.output_names)} outputs")
+                for k, (head, out) in enumerate(zip(heads, self.session.get_outputs())):
+                    ch = out.shape[1] if len(out.shape) == 4 else None
+                    if isinstance(ch, int):  # dynamic: checked on the first output
+                        _check_head_channels(k, head, out.name, ch)
                 self._heads = heads  # matched to outputs in order
             elif len(self.output_names) != len(DEFAULT_MASKS):
                 raise ValueError(f"cfg: model has {len(self.output_names)} outputs; the "
@@ -432,6 +436,10 @@ class YoloDetector:
             for rank, k in enumerate(order):
                 specs[k] = (DEFAULT_ANCHORS[list(DEFAULT_MASKS[rank])], 1.0)
         else:
+            for k, (head, o) in enumerate(zip(self._heads, outputs)):
+                shp = np.shape(o)
+                _check_head_channels(k, head, self.output_names[k],
+                                     shp[-3] if len(shp) >= 3 else -1)
             specs = [(h["anchors"][h["mask"]], h["scale_x_y"]) for h in self._heads]
         parts = [decode_darknet(o, a, self.net_hw, s) for o, (a, s) in zip(outputs, specs)]
         n_cls = {p[2].shape[1] for p in parts}
@@ -477,6 +485,20 @@ class YoloDetector:
         return self.select(*self.candidates(outs), img.shape[:2])
 
     __call__ = detect
+
+
+def _check_head_channels(k: int, head: dict, name: str, channels: int) -> None:
+    """Raises ValueError unless a model output has the channels its cfg ``[yolo]`` head
+    implies: ``len(mask) * (5 + classes)``, naming both numbers."""
+    a, c = len(head["mask"]), head["classes"]
+    want = a * (5 + c)
+    if channels == want:
+        return
+    implied = (f" ({channels // a - 5} classes with {a} anchors)"
+               if channels > 0 and channels % a == 0 and channels // a > 5 else "")
+    raise ValueError(f"cfg: [yolo] head {k} has classes={c} and {a} anchors, i.e. "
+                     f"{a}*(5+{c}) = {want} channels, but the model's output {name!r} has "
+                     f"{channels} channels{implied}: the cfg does not belong to this model")
 
 
 def _check_fraction(name, v, upper_ok):

@@ -629,3 +629,66 @@ def test_yolov3_cfg_and_random_seed_errors():
         darknet_to_onnx(yolov3_cfg(tiny=True), None)
     with pytest.raises(ValueError, match="random_seed"):
         darknet_to_onnx(yolov3_cfg(tiny=True), "x.weights", random_seed=0)
+
+
+# ---------------------------------------------- a cfg that disagrees (issue 18 item 15)
+
+
+def _transpose_model(path):
+    """An ONNX model ``[1, 3, h, w] -> [1, h, 3, w]`` (Transpose): its output's channel
+    count is the input height, unknown until it runs."""
+    x = helper.make_tensor_value_info("images", TensorProto.FLOAT, [1, 3, "h", "w"])
+    y = helper.make_tensor_value_info("l0", TensorProto.FLOAT, [1, "h", 3, "w"])
+    g = helper.make_graph([helper.make_node("Transpose", ["images"], ["l0"],
+                                            perm=[0, 2, 1, 3])], "t", [x], [y])
+    m = helper.make_model(g, opset_imports=[helper.make_opsetid("", 13)])
+    m.ir_version = 8
+    onnx.save(m, str(path))
+
+
+def test_cfg_whose_classes_disagree_with_the_model_is_refused(tmp_path, capsys):
+    import cv2
+
+    from ds_jax.spatial import _cli_frame
+
+    m = _model_dir()
+    c3 = tmp_path / "c3.cfg"
+    c3.write_text((m / "yolov3-tiny.cfg").read_text().replace("classes=80", "classes=3"))
+    # 3 anchors per head: the cfg implies 3*(5+3) = 24 channels, the model has 3*(5+80) = 255
+    with pytest.raises(ValueError, match=r"classes=3 and 3 anchors, i\.e\. 3\*\(5\+3\) = 24 "
+                                         r"channels, but the model's output 'l16' has 255 "
+                                         r"channels \(80 classes with 3 anchors\)"):
+        YoloDetector(m / "yolov3-tiny.onnx", cfg=c3)
+    # the same cfg against the 80-class darknet weights (refused by the importer too)
+    with pytest.raises(ValueError, match=r"255 channels, expected 3\*\(5\+3\)=24"):
+        darknet_to_onnx(c3, m / "yolov3-tiny.weights")
+    # the CLI: exit status 2 and one line naming both numbers
+    rgb, dep = tmp_path / "rgb.png", tmp_path / "d.png"
+    cv2.imwrite(str(rgb), np.zeros((24, 32, 3), np.uint8))
+    cv2.imwrite(str(dep), np.full((24, 32), 1000, np.uint16))
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as e:
+        _cli_frame.main(["frame", "--rgb", str(rgb), "--depth", str(dep), "--depth-scale",
+                         "1000", "--intrinsics", "30", "30", "15.5", "11.5", "--model",
+                         str(m / "yolov3-tiny.onnx"), "--cfg", str(c3), "--json",
+                         str(tmp_path / "o.json")])
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "classes=3" in err[0] and "255 channels" in err[0]
+    assert not (tmp_path / "o.json").exists()
+
+
+def test_cfg_checked_against_dynamic_output_channels_at_run_time(tmp_path):
+    # the output has net-height channels: with the cfg's height 14 that is 1 anchor x
+    # (5 + 9 classes); a cfg saying classes=3 (1*(5+3) = 8) can only be told at run time
+    _transpose_model(tmp_path / "t.onnx")
+    cfg = "[net]\nwidth=12\nheight=14\nchannels=3\n[yolo]\nmask=0\nanchors=10,14\n"
+    img = np.zeros((12, 12, 3), np.uint8)
+    ok = YoloDetector(tmp_path / "t.onnx", cfg=cfg + "classes=9\n", conf_threshold=0.0)
+    assert ok.session.get_outputs()[0].shape[1] == "h"  # nothing to check before a run
+    assert len(ok.detect(img).scores) >= 1
+    bad = YoloDetector(tmp_path / "t.onnx", cfg=cfg + "classes=3\n", conf_threshold=0.0)
+    with pytest.raises(ValueError, match=r"classes=3 and 1 anchors, i\.e\. 1\*\(5\+3\) = 8 "
+                                         r"channels, but the model's output 'l0' has 14 "
+                                         r"channels \(9 classes"):
+        bad.detect(img)
