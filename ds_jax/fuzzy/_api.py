@@ -82,8 +82,12 @@ class Engine:
         for n in names:
             self.output_index(n)
         new = []
-        for v in self.structure.outputs:
+        for v, vp in zip(self.structure.outputs, self.params.outputs):
             if v.name in names:
+                lo_hi = np.asarray(vp.range, np.float64)
+                if name in _fll.INTEGRAL_DEFUZZIFIERS and not np.isfinite(lo_hi).all():
+                    raise ValueError(f"{name} integrates over the range of output {v.name!r}, "
+                                     f"which is {lo_hi.tolist()}: set a finite range first")
                 if name == "ExactCentroid":
                     imps = [b.implication or "Minimum" for b in self.structure.blocks
                             if any(c.var == self.output_index(v.name) for r in b.rules

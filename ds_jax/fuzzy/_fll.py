@@ -64,6 +64,8 @@ _INFINITE_OK = {("Triangle", 0): -1, ("Triangle", 2): 1, ("Trapezoid", 0): -1,
 _DEFUZZ = ("Centroid", "Bisector", "MeanOfMaximum", "SmallestOfMaximum", "LargestOfMaximum",
            "WeightedAverage", "WeightedSum", "ExactCentroid", "CenterAverage")
 _WEIGHTED_TYPES = ("TakagiSugeno", "Tsukamoto", "Automatic")
+INTEGRAL_DEFUZZIFIERS = ("Centroid", "Bisector", "MeanOfMaximum", "SmallestOfMaximum",
+                         "LargestOfMaximum", "ExactCentroid")  # need a finite range
 _ACTIVATIONS = ("General",)
 
 
@@ -120,10 +122,10 @@ def read_text(path, limit: int, what: str = "file") -> str:
         raise FileNotFoundError(errno.ENOENT, f"{what} not found", p)
     if os.path.isdir(p):
         raise IsADirectoryError(errno.EISDIR, f"is a directory, not a {what}", p)
-    chunks, size, newlines = [], 0, 0
+    data, newlines = bytearray(), 0
     with open(p, "rb") as fh:
-        while size <= limit:
-            chunk = fh.read(min(_READ_CHUNK, limit + 1 - size))
+        while len(data) <= limit:
+            chunk = fh.read(min(_READ_CHUNK, limit + 1 - len(data)))
             if not chunk:
                 break
             nul = chunk.find(b"\0")
@@ -132,11 +134,10 @@ def read_text(path, limit: int, what: str = "file") -> str:
                 raise FllError(f"{p} is not a text file (a NUL byte on line {line}); a "
                                f"{what} is text")
             newlines += chunk.count(b"\n")
-            chunks.append(chunk)
-            size += len(chunk)
-    if size > limit:
+            data += chunk
+    if len(data) > limit:
         raise FllError(f"{p} is larger than {limit:,} bytes, the limit for a {what}")
-    return b"".join(chunks).decode("utf-8", errors="replace")
+    return data.decode("utf-8", errors="replace")
 
 
 def _is_path(path_or_text, suffixes) -> bool:
@@ -187,6 +188,7 @@ class _Var:
         self.name, self.line, self.output = name, line, output
         self.enabled, self.lock_range, self.lock_previous = True, False, False
         self.range = [-math.inf, math.inf]
+        self.range_line = None
         self.terms: list = []  # (Term, params)
         self.term_lines: dict[str, int] = {}  # term name -> line of its first declaration
         self.formulas: list = []  # (term name, Expression, line) of Function terms
@@ -323,6 +325,7 @@ def _var_key(v: _Var, key, value, ln, dialect, duplicate_terms="error"):
             raise FllError(f"range of variable {v.name!r} is reversed: minimum {lo!r} > "
                            f"maximum {hi!r}", ln, value)
         v.range = [lo, hi]
+        v.range_line = ln
     elif key == "lock-range":
         v.lock_range = _bool(value, ln)
     elif key in ("lock-previous", "lock-valid") and v.output:
@@ -549,6 +552,11 @@ def _build(name, description, inputs, outputs, blocks, dialect, default_resoluti
                 v.term_index[t.name] = k
     in_index = {v.name: k for k, v in enumerate(inputs)}
     out_index = {v.name: k for k, v in enumerate(outputs)}
+    for v in outputs:  # fuzzylite gives NaN for every input there: refuse at load
+        if v.defuzzifier in INTEGRAL_DEFUZZIFIERS and not all(map(math.isfinite, v.range)):
+            raise FllError(f"output {v.name!r} is defuzzified by {v.defuzzifier}, which "
+                           f"integrates over its range, but the range is {v.range} (give a "
+                           "finite 'range:')", v.range_line or v.line, v.name)
     known = {*in_index, *out_index, "x"}  # what a Function formula may read
     for v in inputs + outputs:
         for tname, expr, ln in v.formulas:
@@ -774,4 +782,5 @@ def parse_fld(text: str) -> tuple[list[str], np.ndarray]:
         n_rows += 1
     if n_cols is None:
         n_cols = len(names)
-    return names, np.frombuffer(values, np.float64).reshape(n_rows, n_cols).copy()
+    # a view of the array's buffer (writable; it keeps the buffer alive): no copy
+    return names, np.frombuffer(values, np.float64).reshape(n_rows, n_cols)

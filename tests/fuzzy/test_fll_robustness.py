@@ -186,6 +186,27 @@ def test_equal_range_bounds_and_nan_default_still_load():
     np.testing.assert_array_equal(eng.params.outputs[0].range, [0.0, 0.0])
 
 
+@pytest.mark.parametrize("defuzzifier", ["Centroid 100", "Bisector", "MeanOfMaximum 50",
+                                         "SmallestOfMaximum", "LargestOfMaximum"])
+def test_integral_defuzzifier_needs_a_finite_output_range(defuzzifier):
+    """fuzzylite's integral defuzzifiers give NaN for every input over an infinite range."""
+    mamdani = TWO.replace("WeightedAverage TakagiSugeno", defuzzifier)
+    text = mamdani.replace("OutputVariable: y\n  range: 0 1", "OutputVariable: y\n  range: 0 inf")
+    e = _error(text)
+    assert e.token == "y" and e.line == _line_of(text, "  range: 0 inf")
+    assert "range is [0.0, inf]" in str(e)
+    no_range = mamdani.replace("OutputVariable: y\n  range: 0 1\n", "OutputVariable: y\n")
+    e = _error(no_range)  # fuzzylite's default range is -inf..inf
+    assert e.line == _line_of(no_range, "OutputVariable: y") and "[-inf, inf]" in str(e)
+
+
+def test_weighted_outputs_keep_infinite_ranges_and_with_defuzzifier_checks():
+    eng = fuzzy.load_fll(TWO.replace("OutputVariable: y\n  range: 0 1\n", "OutputVariable: y\n"))
+    np.testing.assert_array_equal(eng.params.outputs[0].range, [-np.inf, np.inf])
+    with pytest.raises(ValueError, match="Centroid integrates over the range of output 'y'"):
+        eng.with_defuzzifier("Centroid", 100)
+
+
 @pytest.mark.parametrize("kind,params", [
     ("Ramp", "0 inf"), ("Discrete", "0 0 inf 1"), ("Gaussian", "0 inf"),
     ("Rectangle", "-inf 1"), ("Trapezoid", "0 1 2 3 -inf"), ("Linear", "inf 1"),
