@@ -205,10 +205,16 @@ def _check_engine(engine):
 
 
 def _spec(params):
-    """Hashable ``(treedef, ((path, shape), ...))`` of a params pytree."""
-    leaves, treedef = jax.tree_util.tree_flatten_with_path(params)
-    return treedef, tuple((jax.tree_util.keystr(path), tuple(np.shape(leaf)))
-                          for path, leaf in leaves)
+    """Hashable ``(treedef, leaf shapes)`` of a params pytree."""
+    leaves, treedef = jax.tree_util.tree_flatten(params)
+    return treedef, tuple(tuple(np.shape(leaf)) for leaf in leaves)
+
+
+def _paths(treedef) -> list[str]:
+    """``keystr`` of every leaf of ``treedef`` (``.inputs[0].range``, ...)."""
+    skeleton = jax.tree_util.tree_unflatten(treedef, list(range(treedef.num_leaves)))
+    return [jax.tree_util.keystr(p) for p, _ in
+            jax.tree_util.tree_flatten_with_path(skeleton)[0]]
 
 
 def _check_params(spec, params, name: str):
@@ -218,21 +224,24 @@ def _check_params(spec, params, name: str):
     ``spec`` None: no check (internal callers)."""
     if spec is None:
         return
-    want_def, want = spec
-    try:
-        leaves, treedef = jax.tree_util.tree_flatten_with_path(params)
-    except Exception as e:  # pragma: no cover - jax flattens any Python object
-        raise TypeError(f"params must be an EngineParams pytree, got {type(params)}") from e
-    got = [(jax.tree_util.keystr(path), tuple(np.shape(leaf))) for path, leaf in leaves]
-    for (wp, ws), (gp, gs), (_, leaf) in zip(want, got, leaves):
+    want_def, want_shapes = spec
+    leaves, treedef = jax.tree_util.tree_flatten(params)
+    for i, leaf in enumerate(leaves):
+        dt = np.dtype(getattr(leaf, "dtype", None) or np.asarray(leaf).dtype)
+        if dt.kind not in "biuf":
+            raise TypeError(f"params{_paths(treedef)[i]} of engine {name!r} has dtype {dt}; "
+                            "parameters must be real numbers")
+    shapes = tuple(tuple(np.shape(leaf)) for leaf in leaves)
+    if treedef == want_def and shapes == want_shapes:
+        return
+    # the slow path, for the message: the first leaf whose path or shape differs
+    want = list(zip(_paths(want_def), want_shapes))
+    got = list(zip(_paths(treedef), shapes))
+    for (wp, ws), (gp, gs) in zip(want, got):
         if wp != gp:
             raise ValueError(f"params do not fit engine {name!r}: expected leaf params{wp} "
                              f"(shape {ws}), found params{gp}; pass the params of this "
                              "engine (engine.params, or a copy with the same structure)")
-        dt = np.dtype(getattr(leaf, "dtype", None) or np.asarray(leaf).dtype)
-        if dt.kind not in "biuf":
-            raise TypeError(f"params{gp} of engine {name!r} has dtype {dt}; parameters "
-                            "must be real numbers")
         if gs != ws:
             raise ValueError(f"params{gp} of engine {name!r} has shape {gs}, expected {ws} "
                              "(one parameter set; vmap the function to sweep a batch)")
@@ -241,9 +250,8 @@ def _check_params(spec, params, name: str):
         what = "lacks" if len(got) < len(want) else "has an extra"
         raise ValueError(f"params do not fit engine {name!r}: it {what} leaf params{wp} "
                          f"({len(got)} leaves, the engine has {len(want)})")
-    if treedef != want_def:
-        raise TypeError(f"params of engine {name!r} must be an EngineParams like "
-                        f"engine.params, got {type(params).__name__}")
+    raise TypeError(f"params of engine {name!r} must be an EngineParams like "
+                    f"engine.params, got {type(params).__name__}")
 
 
 def make_step(engine: Engine):

@@ -204,7 +204,7 @@ def scratch(tmp_path_factory):
 @given(st.binary(max_size=400), st.sampled_from(["", "Engine: b\n", "\ufeffEngine: b\n"]))
 def test_random_bytes_in_a_file(scratch, data, head):
     """Files: random bytes (NUL, invalid UTF-8, CR line ends, a BOM) behind an optional
-    Engine line; read as a path (os.PathLike and str)."""
+    Engine line; read as a path (os.PathLike and str) by load_fll, and by read_fld."""
     scratch.write_bytes(head.encode("utf-8") + data)
     for arg in (scratch, str(scratch)):
         try:
@@ -213,6 +213,7 @@ def test_random_bytes_in_a_file(scratch, data, head):
             assert "\x00" not in str(e)
             continue
         assert isinstance(eng, fuzzy.Engine)
+    _table_or_fll_error(scratch)  # the same bytes as a data file
 
 
 # ---------------------------------------------------------------------------------------
