@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import array
 import errno
-import io
 import math
 import os
 
