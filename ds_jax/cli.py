@@ -258,6 +258,8 @@ def _cmd_eval(args) -> int:
 
     from .fuzzy import evaluate
 
+    if args.out and pathlib.Path(args.out).is_dir():
+        raise UsageError(f"--out {args.out}: is a directory; give a file name")
     if not args.float32:
         jax.config.update("jax_enable_x64", True)
     engine = _load(args.engine, args.resolution, args.duplicate_terms)
@@ -274,13 +276,15 @@ def _cmd_eval(args) -> int:
     ys = np.asarray(ys, dtype=np.float64)
     print(_format_table(list(engine.output_names), ys))
     if args.out:
+        from ._util import atomic_text
+
         out = pathlib.Path(args.out)
         if out.parent and not out.parent.exists():
             out.parent.mkdir(parents=True, exist_ok=True)
         header = " ".join(list(names) + list(engine.output_names))
         body = "\n".join(" ".join(repr(float(v)) for v in row)
                          for row in np.concatenate([xs, ys], axis=1))
-        out.write_text(header + "\n" + body + "\n", encoding="utf-8")
+        atomic_text(out, header + "\n" + body + "\n")  # a kill leaves no half file
     return 0
 
 

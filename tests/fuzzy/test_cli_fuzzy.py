@@ -124,3 +124,18 @@ def test_duplicate_terms_flag(tmp_path, capsys):
                      policy]) == 0
         lines = capsys.readouterr().out.split()
         assert lines[0] == "y" and float(lines[1]) == pytest.approx(want, abs=1e-12)
+
+
+def test_out_is_written_whole_and_a_directory_is_refused(engine, tmp_path, capsys):
+    out = tmp_path / "res.fld"
+    assert main(_eval(engine, "--inputs", "0.25,0.5", "--out", str(out))) == 0
+    capsys.readouterr()
+    lines = out.read_text().splitlines()
+    assert lines[0].split() == ["x", "z", "y"]
+    x, z, y = map(float, lines[1].split())
+    assert (x, z) == (0.25, 0.5)
+    w1, w2 = 0.5, 0.25  # min(1 - 0.25, 1 - 0.5) for rule 1, 0.25 for rule 2
+    assert y == pytest.approx((0.2 * w1 + 0.9 * w2) / (w1 + w2), abs=1e-15)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["res.fld", "two.fll"]  # no temp
+    err = _error_line(capsys, _eval(engine, "--inputs", "0.25,0.5", "--out", str(tmp_path)))
+    assert err == f"ds-jax: error: --out {tmp_path}: is a directory; give a file name"
