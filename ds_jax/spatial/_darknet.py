@@ -80,23 +80,72 @@ def parse_cfg(cfg) -> list[tuple[str, dict[str, str]]]:
     return sections
 
 
+def _is_file(p: pathlib.Path) -> bool:
+    try:
+        return p.is_file()
+    except (OSError, ValueError):  # a name too long for the OS, or with a NUL
+        return False
+
+
 def _read_text(cfg, name):
-    if isinstance(cfg, (str, os.PathLike)) and "\n" not in str(cfg) and "[" not in str(cfg):
+    if isinstance(cfg, os.PathLike) or (isinstance(cfg, str) and "\n" not in cfg
+                                        and "[" not in cfg):
         p = pathlib.Path(cfg)
-        if not p.is_file():
-            raise ValueError(f"{name}: file not found: {p}")
-        return p.read_text()
+        if not _is_file(p):
+            raise ValueError(f"{name}: file not found: {str(p)[:200]}")
+        try:  # undecodable bytes become U+FFFD and then fail the syntax, not the decoder
+            return p.read_bytes().decode("utf-8", errors="replace")
+        except OSError as e:
+            raise ValueError(f"{name}: {p} cannot be read ({e.strerror or e})") from None
     if isinstance(cfg, str):
         return cfg
     raise TypeError(f"{name}: expected a path or the cfg text, got {type(cfg).__name__}")
 
 
-def _ints(s: str) -> list[int]:
-    return [int(v) for v in s.replace(" ", "").split(",") if v != ""]
+def _ints(s: str, what: str = "value") -> list[int]:
+    try:
+        return [int(v) for v in s.replace(" ", "").split(",") if v != ""]
+    except ValueError:
+        raise ValueError(f"cfg: {what}={s[:80]!r} is not a comma-separated list of "
+                         "integers") from None
 
 
-def _floats(s: str) -> list[float]:
-    return [float(v) for v in s.replace(" ", "").split(",") if v != ""]
+def _floats(s: str, what: str = "value") -> list[float]:
+    try:
+        out = [float(v) for v in s.replace(" ", "").split(",") if v != ""]
+    except ValueError:
+        out = None
+    if out is None or not all(np.isfinite(out)):
+        raise ValueError(f"cfg: {what}={s[:80]!r} is not a comma-separated list of finite "
+                         "numbers")
+    return out
+
+
+def _opt_int(opts: dict, key: str, default: int, section: str, lo: int | None = None) -> int:
+    """``int(opts[key])`` (or ``default``), a ValueError naming the section and key."""
+    v = opts.get(key)
+    if v is None:
+        return default
+    try:
+        out = int(v)
+    except ValueError:
+        raise ValueError(f"cfg: [{section}] {key}={v[:80]!r} is not an integer") from None
+    if lo is not None and out < lo:
+        raise ValueError(f"cfg: [{section}] {key}={out}: expected an integer >= {lo}")
+    return out
+
+
+def _opt_float(opts: dict, key: str, default: float, section: str) -> float:
+    v = opts.get(key)
+    if v is None:
+        return default
+    try:
+        out = float(v)
+    except ValueError:
+        out = float("nan")
+    if not np.isfinite(out):
+        raise ValueError(f"cfg: [{section}] {key}={v[:80]!r} is not a finite number")
+    return out
 
 
 def yolo_heads(sections) -> list[dict]:
@@ -108,22 +157,29 @@ def yolo_heads(sections) -> list[dict]:
     for name, opts in sections:
         if name != "yolo":
             continue
-        anchors = np.asarray(_floats(opts.get("anchors", "")), float).reshape(-1, 2)
-        mask = _ints(opts["mask"]) if "mask" in opts else list(range(len(anchors)))
+        a = _floats(opts.get("anchors", ""), "[yolo] anchors")
+        if len(a) % 2 or any(v <= 0 for v in a):
+            raise ValueError(f"cfg: [yolo] anchors: expected pairs of positive widths and "
+                             f"heights, got {len(a)} numbers ({opts.get('anchors', '')[:80]!r})")
+        anchors = np.asarray(a, float).reshape(-1, 2)
+        mask = (_ints(opts["mask"], "[yolo] mask") if "mask" in opts
+                else list(range(len(anchors))))
         if not mask or max(mask) >= len(anchors) or min(mask) < 0:
-            raise ValueError(f"cfg: [yolo] mask {mask} does not index the {len(anchors)} "
-                             "anchors")
-        heads.append({"mask": mask, "anchors": anchors, "classes": int(opts.get("classes", 20)),
-                      "scale_x_y": float(opts.get("scale_x_y", 1.0))})
+            raise ValueError(f"cfg: [yolo] mask {mask[:20]} does not index the "
+                             f"{len(anchors)} anchors")
+        heads.append({"mask": mask, "anchors": anchors,
+                      "classes": _opt_int(opts, "classes", 20, "yolo", lo=1),
+                      "scale_x_y": _opt_float(opts, "scale_x_y", 1.0, "yolo")})
     return heads
 
 
 def net_size(sections) -> tuple[int, int, int]:
     """``(channels, height, width)`` of the network input from the ``[net]`` section."""
-    if sections[0][0] not in ("net", "network"):
+    if not sections or sections[0][0] not in ("net", "network"):
         raise ValueError(f"cfg: expected a [net] first section, got [{sections[0][0]}]")
-    net = sections[0][1]
-    return int(net.get("channels", 3)), int(net.get("height", 416)), int(net.get("width", 416))
+    net, sec = sections[0][1], sections[0][0]
+    return (_opt_int(net, "channels", 3, sec, lo=1), _opt_int(net, "height", 416, sec, lo=1),
+            _opt_int(net, "width", 416, sec, lo=1))
 
 
 # ---------------------------------------------------------------- the YOLOv3 architectures
@@ -203,11 +259,19 @@ def yolov3_cfg(tiny: bool = False, classes: int = 80, size: int = 416) -> str:
 
 
 def read_weights(weights_path) -> tuple[tuple[int, int, int, int], np.ndarray]:
-    """``((major, minor, revision, seen), params float32 (P,))`` of a darknet weights file."""
+    """``((major, minor, revision, seen), params float32 (P,))`` of a darknet weights file.
+
+    Raises:
+        ValueError: no such file, a file shorter than the header, a size that is not a
+        whole number of float32, or NaN / inf parameters (the index of the first named).
+    """
     p = pathlib.Path(weights_path)
-    if not p.is_file():
-        raise ValueError(f"weights_path: file not found: {p}")
-    raw = p.read_bytes()
+    if not _is_file(p):
+        raise ValueError(f"weights_path: file not found: {str(p)[:200]}")
+    try:
+        raw = p.read_bytes()
+    except OSError as e:
+        raise ValueError(f"weights_path: {p} cannot be read ({e.strerror or e})") from None
     if len(raw) < 16:
         raise ValueError(f"weights_path: {p} is too short for a darknet header "
                          f"({len(raw)} bytes)")
@@ -219,7 +283,12 @@ def read_weights(weights_path) -> tuple[tuple[int, int, int, int], np.ndarray]:
     if (len(raw) - off) % 4:
         raise ValueError(f"weights_path: {p}: {len(raw) - off} parameter bytes is not a "
                          "whole number of float32")
-    return (major, minor, revision, seen), np.frombuffer(raw, "<f4", offset=off)
+    params = np.frombuffer(raw, "<f4", offset=off)
+    bad = np.flatnonzero(~np.isfinite(params))
+    if bad.size:
+        raise ValueError(f"weights_path: {p}: {bad.size} parameter(s) are NaN or inf (the "
+                         f"first is float {int(bad[0])} after the header)")
+    return (major, minor, revision, seen), params
 
 
 # ---------------------------------------------------------------------------- graph build

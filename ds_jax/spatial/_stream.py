@@ -884,10 +884,15 @@ def read_jsonl(path: PathLike) -> list[dict]:
     if not p.is_file():
         raise FileNotFoundError(2, "no such JSON lines file", str(p))
     out = []
-    for k, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1):
+    try:
+        text = p.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ValueError(f"{p}: not UTF-8 text (byte {e.start}: {e.reason})") from None
+    for k, line in enumerate(text.splitlines(), 1):
         if line.strip():
             try:
                 out.append(json.loads(line))
-            except json.JSONDecodeError as e:
-                raise ValueError(f"{p}:{k}: not a JSON line ({e})") from None
+            except (json.JSONDecodeError, RecursionError) as e:  # RecursionError: nesting
+                raise ValueError(f"{p}:{k}: not a JSON line ({type(e).__name__}: "
+                                 f"{str(e)[:80]})") from None
     return out
