@@ -158,5 +158,18 @@ from ._sim import (
 )
 from ._sweep import AXES, SweepResult, apply_settings, grid_values, plot_heatmaps, sweep
 from ._tune import LossWeights, TuneResult, confirm, flight_loss, tune, tuned_settings
+from ._learn import (
+    FitnessTerms,
+    LearnConfig,
+    LearnResult,
+    ParamSpace,
+    fitness_terms,
+    learn,
+    load_learned,
+    make_space,
+    params_to_theta,
+    split_seeds,
+    theta_to_params,
+)
 
 __all__ = sorted(name for name in dir() if not name.startswith("_"))

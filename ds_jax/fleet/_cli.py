@@ -141,6 +141,10 @@ def add_parsers(subparsers) -> None:
                    help="the study's quick settings (shorter horizon; smaller sensor on a CPU)")
     b.set_defaults(fleet_handler=cmd_batch)
 
+    from ._cli_learn import add_learn_parser
+
+    add_learn_parser(subparsers)
+
 
 def add_sweep_args(s: argparse.ArgumentParser) -> None:
     """The arguments of ``sweep`` (shared with ``training/sweep_fuzzy.py``)."""
