@@ -45,6 +45,8 @@ import numpy as np
 BN_EPS = 1e-6  # darknet: (x - mean) / (sqrt(var) + .000001f)
 LEAKY_SLOPE = 0.1  # darknet leaky activation
 OPSET = 13
+MAX_PARAMS = 500_000_000  # parameters of one network (YOLOv3: 62 million); more: ValueError
+MAX_SIDE = 1 << 16  # pixels of any layer's height or width
 _ACTIVATIONS = ("leaky", "linear", "relu", "logistic")
 
 
@@ -340,8 +342,9 @@ def darknet_to_onnx(cfg_path, weights_path, out_path=None, *, input_name="images
       the ``onnx.ModelProto`` (checked with ``onnx.checker.check_model(full_check=True)``);
       one output ``l<i>`` ``[1, num_mask*(5+classes), h, w]`` per ``[yolo]`` layer ``i``.
 
-    Raises ``ValueError`` for missing files, unsupported layers or options, or a weights file
-    whose size does not match the cfg.
+    Raises ``ValueError`` for missing files, unsupported layers or options, options that are
+    not integers in range (a layer's output must keep 1..``MAX_SIDE`` pixels a side), more
+    than ``MAX_PARAMS`` parameters, or a weights file whose size does not match the cfg.
 
     Example::
 
@@ -352,6 +355,8 @@ def darknet_to_onnx(cfg_path, weights_path, out_path=None, *, input_name="images
 
     sections = parse_cfg(cfg_path)
     c_in, h_in, w_in = net_size(sections)
+    if max(h_in, w_in) > MAX_SIDE:
+        raise ValueError(f"cfg: [net] {w_in}x{h_in}: expected at most {MAX_SIDE} pixels a side")
     if weights_path is None:
         if random_seed is None:
             raise ValueError("weights_path: expected a darknet .weights path (or None with "
@@ -366,6 +371,7 @@ def darknet_to_onnx(cfg_path, weights_path, out_path=None, *, input_name="images
     names: list[str] = []  # output tensor of each layer
     shapes: list[tuple[int, int, int]] = []  # (C, H, W) of each layer
     cur, shape = input_name, (c_in, h_in, w_in)
+    n_params = 0
 
     def layer_ref(i, k):
         j = k if k >= 0 else i + k
@@ -375,12 +381,15 @@ def darknet_to_onnx(cfg_path, weights_path, out_path=None, *, input_name="images
 
     for i, (kind, o) in enumerate(sections[1:]):
         name = f"l{i}"
+        where = f"layer {i} {kind}"
         if kind in ("convolutional", "conv"):
-            n, size = int(o.get("filters", 1)), int(o.get("size", 1))
-            stride, groups = int(o.get("stride", 1)), int(o.get("groups", 1))
-            pad = int(o["padding"]) if "padding" in o else (size // 2 if int(o.get("pad", 0))
-                                                            else 0)
-            bn = int(o.get("batch_normalize", 0))
+            n = _opt_int(o, "filters", 1, where, lo=1)
+            size = _opt_int(o, "size", 1, where, lo=1)
+            stride = _opt_int(o, "stride", 1, where, lo=1)
+            groups = _opt_int(o, "groups", 1, where, lo=1)
+            pad = (_opt_int(o, "padding", 0, where, lo=0) if "padding" in o
+                   else (size // 2 if _opt_int(o, "pad", 0, where) else 0))
+            bn = _opt_int(o, "batch_normalize", 0, where)
             act = o.get("activation", "logistic")
             if act not in _ACTIVATIONS:
                 raise ValueError(f"cfg: layer {i} [convolutional]: activation {act!r} not "
@@ -389,6 +398,10 @@ def darknet_to_onnx(cfg_path, weights_path, out_path=None, *, input_name="images
             if c % groups or n % groups:
                 raise ValueError(f"cfg: layer {i}: groups={groups} does not divide "
                                  f"channels {c} / filters {n}")
+            n_params += n * (4 if bn else 1) + n * (c // groups) * size * size
+            if n_params > MAX_PARAMS:
+                raise ValueError(f"cfg: layer {i}: the network needs more than {MAX_PARAMS} "
+                                 "parameters (MAX_PARAMS); filters or size too large?")
             bias = rd.take(n, "bias").astype(np.float64)
             if bn:
                 gamma = rd.take(n, "gamma").astype(np.float64)
@@ -421,9 +434,9 @@ def darknet_to_onnx(cfg_path, weights_path, out_path=None, *, input_name="images
             ow = (shape[2] + 2 * pad - size) // stride + 1
             shape = (n, oh, ow)
         elif kind in ("maxpool", "max"):
-            size = int(o.get("size", 1))
-            stride = int(o.get("stride", 1))
-            padding = int(o.get("padding", size - 1))
+            size = _opt_int(o, "size", 1, where, lo=1)
+            stride = _opt_int(o, "stride", 1, where, lo=1)
+            padding = _opt_int(o, "padding", size - 1, where, lo=0)
             before, after = padding // 2, padding - padding // 2
             nodes.append(helper.make_node(
                 "MaxPool", [cur], [name], name=f"{name}_MaxPool", kernel_shape=[size, size],
@@ -432,9 +445,13 @@ def darknet_to_onnx(cfg_path, weights_path, out_path=None, *, input_name="images
             ow = (shape[2] + padding - size) // stride + 1
             shape = (shape[0], oh, ow)
         elif kind == "route":
-            if "groups" in o and int(o["groups"]) != 1:
+            if _opt_int(o, "groups", 1, where) != 1:
                 raise ValueError(f"cfg: layer {i} [route]: groups is not supported")
-            refs = [layer_ref(i, k) for k in _ints(o["layers"])]
+            if "layers" not in o:
+                raise ValueError(f"cfg: layer {i} [route]: no layers=")
+            refs = [layer_ref(i, k) for k in _ints(o["layers"], f"layer {i} [route] layers")]
+            if not refs:
+                raise ValueError(f"cfg: layer {i} [route]: layers= names no layer")
             hw = {shapes[j][1:] for j in refs}
             if len(hw) != 1:
                 raise ValueError(f"cfg: layer {i} [route]: inputs have different sizes {hw}")
@@ -446,7 +463,7 @@ def darknet_to_onnx(cfg_path, weights_path, out_path=None, *, input_name="images
                                               name=f"{name}_Route", axis=1))
             shape = (sum(shapes[j][0] for j in refs),) + shapes[refs[0]][1:]
         elif kind == "upsample":
-            s = int(o.get("stride", 2))
+            s = _opt_int(o, "stride", 2, where, lo=1)
             sname = f"{name}_scales"
             inits.append(numpy_helper.from_array(np.array([1, 1, s, s], np.float32), sname))
             nodes.append(helper.make_node(
@@ -456,7 +473,9 @@ def darknet_to_onnx(cfg_path, weights_path, out_path=None, *, input_name="images
         elif kind == "shortcut":
             if o.get("activation", "linear") != "linear":
                 raise ValueError(f"cfg: layer {i} [shortcut]: only linear activation")
-            j = layer_ref(i, int(o["from"]))
+            if "from" not in o:
+                raise ValueError(f"cfg: layer {i} [shortcut]: no from=")
+            j = layer_ref(i, _opt_int(o, "from", 0, where))
             if shapes[j] != shape:
                 raise ValueError(f"cfg: layer {i} [shortcut]: shapes {shapes[j]} != {shape}")
             nodes.append(helper.make_node("Add", [cur, names[j]], [name], name=f"{name}_Add"))
@@ -473,6 +492,9 @@ def darknet_to_onnx(cfg_path, weights_path, out_path=None, *, input_name="images
         else:
             raise ValueError(f"cfg: layer {i} [{kind}] is not supported (supported: "
                              "convolutional, maxpool, route, upsample, shortcut, yolo)")
+        if not all(1 <= v <= MAX_SIDE for v in shape[1:]):
+            raise ValueError(f"cfg: layer {i} [{kind}]: output size {shape[1]}x{shape[2]} "
+                             f"(expected 1..{MAX_SIDE} pixels a side)")
         names.append(name)
         shapes.append(shape)
         cur = name

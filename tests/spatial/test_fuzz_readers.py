@@ -396,3 +396,45 @@ def test_defects_found_by_fuzzing(tmp_path):
         read_jsonl(j)  # was RecursionError
     with pytest.raises(ValueError, match=r"<text>:1: NaN or inf"):
         read_mot("inf,1,0,0,1,1\n")  # was OverflowError
+
+
+SMALL_CFG = (b"[net]\nwidth=16\nheight=16\nchannels=3\n[convolutional]\nbatch_normalize=1\n"
+             b"filters=4\nsize=3\nstride=1\npad=1\nactivation=leaky\n[maxpool]\nsize=2\n"
+             b"stride=2\n[convolutional]\nfilters=8\nsize=1\nstride=1\npad=1\n"
+             b"activation=linear\n[shortcut]\nfrom=-1\nactivation=linear\n[yolo]\nmask=0\n"
+             b"anchors=4,5,  8,9\nclasses=3\n[route]\nlayers=-2\n[upsample]\nstride=2\n"
+             b"[route]\nlayers=-1,0\n[convolutional]\nfilters=16\nsize=1\nactivation=linear\n"
+             b"[yolo]\nmask=0,1\nanchors=4,5,  8,9\nclasses=3\n")
+
+
+@settings(FUZZ, max_examples=300)
+@given(data=_inputs(SMALL_CFG))
+def test_fuzz_darknet_to_onnx_cfg(data):
+    # the importer is the cfg's other reader: a mutated small net converts or is refused
+    pytest.importorskip("onnx")
+    from ds_jax.spatial._darknet import darknet_to_onnx
+
+    text = data.decode("utf-8", "replace")
+    if "[" not in text:  # a one-line string would be taken as a path
+        text = "[net]\n" + text
+    _call(lambda t: darknet_to_onnx(t, None, random_seed=0), text)
+
+
+def test_darknet_to_onnx_refuses_options_out_of_range():
+    pytest.importorskip("onnx")
+    from ds_jax.spatial._darknet import darknet_to_onnx
+
+    base = SMALL_CFG.decode()
+    cases = [  # (edit, message); the old importer raised ZeroDivisionError / KeyError, or
+        # allocated filters * size² random floats (10**12 of them) before failing
+        (("stride=2", "stride=0"), r"layer 1 maxpool\] stride=0: expected an integer >= 1"),
+        (("from=-1", "frm=-1"), r"layer 3 \[shortcut\]: no from="),
+        (("layers=-2", "layer=-2"), r"layer 5 \[route\]: no layers="),
+        (("filters=4", "filters=1000000000000"), r"more than 500000000 parameters"),
+        (("size=3\nstride=1\npad=1", "size=99\nstride=1\npad=0"),
+         r"layer 0 \[convolutional\]: output size -82x-82"),
+        (("width=16", "width=100000"), r"at most 65536 pixels a side"),
+    ]
+    for (old, new), msg in cases:
+        with pytest.raises(ValueError, match=msg):
+            darknet_to_onnx(base.replace(old, new, 1), None, random_seed=0)
