@@ -760,6 +760,8 @@ def learn(out, config: LearnConfig = LearnConfig(), setup=None, base="tuned",
     Raises:
         ValueError: bad settings; ``out`` holds a run with other settings.
         ImportError: ``method="es"`` without evosax installed.
+        OutputLockedError: another live process is learning into ``out``
+            (``ds_jax._util.output_lock``; an ``OSError``).
 
     Example::
 
@@ -767,6 +769,7 @@ def learn(out, config: LearnConfig = LearnConfig(), setup=None, base="tuned",
                                               val_courses=8, test_courses=16))
         res.summary["learned"]["test"]["success"]
     """
+    from .._util import output_lock
     from ._sim import cached_flight, check_flight_config, check_setup
 
     lc = check_learn_config(config)
@@ -786,125 +789,126 @@ def learn(out, config: LearnConfig = LearnConfig(), setup=None, base="tuned",
              jnp.dtype(dtype).name), lambda: _es_programs(lc, space.size, dtype))
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    settings = _settings_doc(lc, setup, space, fcfg)
-    skey = hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()
-    d, c, v, es_path = space.size, lc.courses, lc.val_courses, lc.method == "es"
-    pc = lc.population * c if es_path else 0
-    rows = pc + c + v
-    ev, compile_s = compiled_evaluator(setup, space, fcfg, rows, lc.chunk)
-    pkey = (setup, settings["space"], json.dumps(settings["fcfg"], sort_keys=True), lc.chunk,
-            bool(jax.config.jax_enable_x64))
-    key0 = jax.random.key(lc.seed)
-    if es_path:
-        with _evosax_numpy():
-            s0 = es.init(jax.random.fold_in(key0, 0x5EED), jnp.zeros((d,), dtype), esp)
-        state = {"es": _strong(s0),
-                 "population": jnp.zeros((lc.population, d), dtype),
-                 "population_fitness": jnp.zeros((lc.population,), dtype)}
-    else:
-        import optax
+    with output_lock(out):  # one run per folder: two would overwrite each other's state
+        settings = _settings_doc(lc, setup, space, fcfg)
+        skey = hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()
+        d, c, v, es_path = space.size, lc.courses, lc.val_courses, lc.method == "es"
+        pc = lc.population * c if es_path else 0
+        rows = pc + c + v
+        ev, compile_s = compiled_evaluator(setup, space, fcfg, rows, lc.chunk)
+        pkey = (setup, settings["space"], json.dumps(settings["fcfg"], sort_keys=True), lc.chunk,
+                bool(jax.config.jax_enable_x64))
+        key0 = jax.random.key(lc.seed)
+        if es_path:
+            with _evosax_numpy():
+                s0 = es.init(jax.random.fold_in(key0, 0x5EED), jnp.zeros((d,), dtype), esp)
+            state = {"es": _strong(s0),
+                     "population": jnp.zeros((lc.population, d), dtype),
+                     "population_fitness": jnp.zeros((lc.population,), dtype)}
+        else:
+            import optax
 
-        opt = optax.adam(lc.lr)
-        state = {"theta": jnp.zeros((d,), dtype), "adam": opt.init(jnp.zeros((d,), dtype))}
-        gsetup = setup._replace(switch="smooth", remat=True, log_positions=True)
-        grad_step, grad_compile_s = _cached(("grad", pkey, gsetup, c, lc.lr), lambda: _compile(
-            _grad_program(cached_flight(gsetup), space, fcfg, opt), state["theta"],
-            state["adam"], jnp.zeros((c,), jnp.int32)))
-    state.update(best_theta=jnp.zeros((d,), dtype), best_val=jnp.asarray(np.inf, dtype),
-                 best_generation=jnp.asarray(-1, jnp.int32), key=key0,
-                 generation=jnp.asarray(0, jnp.int32))
-    ckpt = out / "checkpoint.npz"
-    history, gen = [], 0
-    if ckpt.exists():
-        from ..nets import load_checkpoint
+            opt = optax.adam(lc.lr)
+            state = {"theta": jnp.zeros((d,), dtype), "adam": opt.init(jnp.zeros((d,), dtype))}
+            gsetup = setup._replace(switch="smooth", remat=True, log_positions=True)
+            grad_step, grad_compile_s = _cached(("grad", pkey, gsetup, c, lc.lr), lambda: _compile(
+                _grad_program(cached_flight(gsetup), space, fcfg, opt), state["theta"],
+                state["adam"], jnp.zeros((c,), jnp.int32)))
+        state.update(best_theta=jnp.zeros((d,), dtype), best_val=jnp.asarray(np.inf, dtype),
+                     best_generation=jnp.asarray(-1, jnp.int32), key=key0,
+                     generation=jnp.asarray(0, jnp.int32))
+        ckpt = out / "checkpoint.npz"
+        history, gen = [], 0
+        if ckpt.exists():
+            from ..nets import load_checkpoint
 
+            try:
+                loaded, step, meta = load_checkpoint(ckpt, state)
+            except ValueError as e:
+                raise ValueError(f"{ckpt}: not a checkpoint of this learning run ({e}); use "
+                                 f"another output folder or delete it") from None
+            if meta.get("settings_key") != skey:
+                raise ValueError(f"{ckpt}: a learning run with other settings (method, sizes, "
+                                 f"strategy, setup, base or seed differ); use another output "
+                                 f"folder or delete it")
+            state, history, gen = loaded, list(meta.get("history", [])), int(step)
+        bar = None
+        if progress:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=lc.generations, initial=min(gen, lc.generations), unit="gen",
+                       desc=f"fleet learn ({lc.method})")
+        first = True
         try:
-            loaded, step, meta = load_checkpoint(ckpt, state)
-        except ValueError as e:
-            raise ValueError(f"{ckpt}: not a checkpoint of this learning run ({e}); use "
-                             f"another output folder or delete it") from None
-        if meta.get("settings_key") != skey:
-            raise ValueError(f"{ckpt}: a learning run with other settings (method, sizes, "
-                             f"strategy, setup, base or seed differ); use another output "
-                             f"folder or delete it")
-        state, history, gen = loaded, list(meta.get("history", [])), int(step)
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=lc.generations, initial=min(gen, lc.generations), unit="gen",
-                   desc=f"fleet learn ({lc.method})")
-    first = True
-    try:
-        while gen < lc.generations:
-            t0 = time.perf_counter()
-            k_ask, k_tell = jax.random.split(jax.random.fold_in(state["key"], gen))
-            tr = split_seeds("train", c, gen, lc.resample)
-            va = split_seeds("val", v)
-            if es_path:
-                pop, asked = ask(k_ask, state["es"])
-                mean = asked.mean
-                thetas = jnp.concatenate([jnp.repeat(pop, c, axis=0),
-                                          jnp.broadcast_to(mean, (c + v, d))])
-                seeds = np.concatenate([np.tile(tr, lc.population), tr, va])
-            else:
-                mean = state["theta"]
-                thetas = jnp.broadcast_to(mean, (c + v, d))
-                seeds = np.concatenate([tr, va])
-            t1 = time.perf_counter()
-            rr = ev(jnp.asarray(thetas, dtype), jnp.asarray(seeds, jnp.int32))
-            jax.block_until_ready(rr)
-            fly_s = time.perf_counter() - t1
-            rec = {"generation": gen, "train_seeds": [int(tr[0]), int(tr[-1])],
-                   "train": _summary(rr, slice(pc, pc + c)),
-                   "val": _summary(rr, slice(pc + c, pc + c + v))}
-            rec["gap_fitness"] = rec["val"]["fitness"] - rec["train"]["fitness"]
-            if es_path:
-                new_es, fit = tell(k_tell, pop, rr.fitness[:pc], asked)
-                fit = np.asarray(fit)
-                rec["population"] = {
-                    "fitness_mean": float(fit.mean()), "fitness_best": float(fit.min()),
-                    "fitness_worst": float(fit.max()),
-                    "success_mean": float(np.asarray(rr.success)[:pc].mean()),
-                    "collision_mean": float((np.asarray(rr.collisions)[:pc] > 0).mean())}
-                std = getattr(new_es, "std", None)
-                if std is not None:
-                    rec["sigma_mean"] = float(jnp.mean(jnp.asarray(std)))
-                new = dict(state, es=_strong(new_es), population=pop,
-                           population_fitness=jnp.asarray(fit, dtype))
-            else:
-                th, adam, loss, gnorm, finite = grad_step(state["theta"], state["adam"],
-                                                          jnp.asarray(tr, jnp.int32))
-                rec.update(loss=float(loss), grad_norm=float(gnorm),
-                           nonfinite_grad=not bool(finite))
-                new = dict(state, theta=th, adam=_strong(adam))
-            if rec["val"]["fitness"] < float(state["best_val"]):
-                new.update(best_theta=jnp.asarray(mean, dtype),
-                           best_val=jnp.asarray(rec["val"]["fitness"], dtype),
-                           best_generation=jnp.asarray(gen, jnp.int32))
-            new["generation"] = jnp.asarray(gen + 1, jnp.int32)
-            rec.update(best_generation=int(new["best_generation"]), flights=int(seeds.size),
-                       fly_s=fly_s, flights_per_s=float(seeds.size / fly_s),
-                       wall_s=time.perf_counter() - t0,
-                       compile_s=(compile_s if es_path else compile_s + grad_compile_s)
-                       if first else None)
-            first = False
-            state, gen = new, gen + 1
-            history.append(rec)
-            _save(ckpt, state, gen, {"settings_key": skey, "settings": settings,
-                                     "history": history})
-            _write_progress(out, settings, history, lc)
+            while gen < lc.generations:
+                t0 = time.perf_counter()
+                k_ask, k_tell = jax.random.split(jax.random.fold_in(state["key"], gen))
+                tr = split_seeds("train", c, gen, lc.resample)
+                va = split_seeds("val", v)
+                if es_path:
+                    pop, asked = ask(k_ask, state["es"])
+                    mean = asked.mean
+                    thetas = jnp.concatenate([jnp.repeat(pop, c, axis=0),
+                                              jnp.broadcast_to(mean, (c + v, d))])
+                    seeds = np.concatenate([np.tile(tr, lc.population), tr, va])
+                else:
+                    mean = state["theta"]
+                    thetas = jnp.broadcast_to(mean, (c + v, d))
+                    seeds = np.concatenate([tr, va])
+                t1 = time.perf_counter()
+                rr = ev(jnp.asarray(thetas, dtype), jnp.asarray(seeds, jnp.int32))
+                jax.block_until_ready(rr)
+                fly_s = time.perf_counter() - t1
+                rec = {"generation": gen, "train_seeds": [int(tr[0]), int(tr[-1])],
+                       "train": _summary(rr, slice(pc, pc + c)),
+                       "val": _summary(rr, slice(pc + c, pc + c + v))}
+                rec["gap_fitness"] = rec["val"]["fitness"] - rec["train"]["fitness"]
+                if es_path:
+                    new_es, fit = tell(k_tell, pop, rr.fitness[:pc], asked)
+                    fit = np.asarray(fit)
+                    rec["population"] = {
+                        "fitness_mean": float(fit.mean()), "fitness_best": float(fit.min()),
+                        "fitness_worst": float(fit.max()),
+                        "success_mean": float(np.asarray(rr.success)[:pc].mean()),
+                        "collision_mean": float((np.asarray(rr.collisions)[:pc] > 0).mean())}
+                    std = getattr(new_es, "std", None)
+                    if std is not None:
+                        rec["sigma_mean"] = float(jnp.mean(jnp.asarray(std)))
+                    new = dict(state, es=_strong(new_es), population=pop,
+                               population_fitness=jnp.asarray(fit, dtype))
+                else:
+                    th, adam, loss, gnorm, bad = grad_step(state["theta"], state["adam"],
+                                                           jnp.asarray(tr, jnp.int32))
+                    rec.update(loss=float(loss), grad_norm=float(gnorm),
+                               nonfinite_grad_entries=int(bad))
+                    new = dict(state, theta=th, adam=_strong(adam))
+                if rec["val"]["fitness"] < float(state["best_val"]):
+                    new.update(best_theta=jnp.asarray(mean, dtype),
+                               best_val=jnp.asarray(rec["val"]["fitness"], dtype),
+                               best_generation=jnp.asarray(gen, jnp.int32))
+                new["generation"] = jnp.asarray(gen + 1, jnp.int32)
+                rec.update(best_generation=int(new["best_generation"]), flights=int(seeds.size),
+                           fly_s=fly_s, flights_per_s=float(seeds.size / fly_s),
+                           wall_s=time.perf_counter() - t0,
+                           compile_s=(compile_s if es_path else compile_s + grad_compile_s)
+                           if first else None)
+                first = False
+                state, gen = new, gen + 1
+                history.append(rec)
+                _save(ckpt, state, gen, {"settings_key": skey, "settings": settings,
+                                         "history": history})
+                _write_progress(out, settings, history, lc)
+                if bar is not None:
+                    bar.update(1)
+                    bar.set_postfix(val=f"{rec['val']['fitness']:.1f}",
+                                    ok=f"{rec['val']['success']:.2f}")
+                if on_generation is not None:
+                    on_generation(gen, rec)
+        finally:
             if bar is not None:
-                bar.update(1)
-                bar.set_postfix(val=f"{rec['val']['fitness']:.1f}",
-                                ok=f"{rec['val']['success']:.2f}")
-            if on_generation is not None:
-                on_generation(gen, rec)
-    finally:
-        if bar is not None:
-            bar.close()
-    return _finish(out, lc, space, fcfg, state, history, settings, ev, rows, dtype,
-                   compile_s)
+                bar.close()
+        return _finish(out, lc, space, fcfg, state, history, settings, ev, rows, dtype,
+                       compile_s)
 
 
 def _es_programs(lc: LearnConfig, d: int, dtype):
@@ -955,7 +959,9 @@ def _save(path, state, gen, meta):
 
 
 def _grad_program(gfly, space: ParamSpace, fcfg, opt):
-    """``step(theta, adam_state, seeds (C,)) -> (theta', adam', loss, |g|, finite)``."""
+    """``step(theta, adam_state, seeds (C,)) -> (theta', adam', loss, |g|, n_nonfinite)``:
+    one Adam step on the mean ``_tune.flight_loss`` over the C courses (entries of the
+    gradient that are not finite are set to 0 and counted)."""
     import optax
 
     from ._tune import flight_loss
@@ -975,10 +981,14 @@ def _grad_program(gfly, space: ParamSpace, fcfg, opt):
 
     def step(theta, adam, seeds):
         val, g = jax.value_and_grad(loss)(theta, seeds)
-        finite = jnp.all(jnp.isfinite(g)) & jnp.isfinite(val)
-        g = jnp.where(finite, g, 0.0)
+        # entries whose derivative is not finite (the closed loop has a few, e.g. through
+        # the deviation FIS on some courses) are left out of this step; a non-finite loss
+        # skips the step
+        ok = jnp.isfinite(g) & jnp.isfinite(val)
+        g = jnp.where(ok, g, 0.0)
         upd, adam2 = opt.update(g, adam, theta)
-        return optax.apply_updates(theta, upd), adam2, val, jnp.linalg.norm(g), finite
+        return (optax.apply_updates(theta, upd), adam2, val, jnp.linalg.norm(g),
+                jnp.sum(~ok).astype(jnp.int32))
 
     return jax.jit(step)
 

@@ -426,6 +426,23 @@ def test_learn_config_errors(tmp_path):
     assert not list(tmp_path.iterdir())
 
 
+def test_a_second_run_on_one_folder_is_refused(tmp_path):
+    from ds_jax._util import OutputLockedError
+
+    code = ("import sys, time; from ds_jax._util import output_lock\n"
+            "with output_lock(sys.argv[1]):\n    print('held', flush=True); time.sleep(60)")
+    holder = subprocess.Popen([sys.executable, "-c", code, str(tmp_path)],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(OutputLockedError, match=str(holder.pid)):
+            L.learn(tmp_path, LC, TINY, progress=False)
+    finally:
+        holder.kill()
+        holder.wait()
+    assert not (tmp_path / "checkpoint.npz").exists()
+
+
 def test_missing_evosax_is_one_clear_error(tmp_path, monkeypatch, capsys):
     monkeypatch.setitem(sys.modules, "evosax", None)
     monkeypatch.setitem(sys.modules, "evosax.algorithms", None)
