@@ -68,7 +68,7 @@ def add_learn_parser(subparsers) -> None:
                    help="evolution strategies or gradient (default: %(default)s)")
     p.add_argument("--strategy", choices=STRATEGIES, default="snes",
                    help="ES strategy (default: %(default)s)")
-    p.add_argument("--sigma", type=positive_float, default=0.03, metavar="X",
+    p.add_argument("--sigma", type=positive_float, default=0.01, metavar="X",
                    help="initial ES standard deviation in θ units, a fraction of each "
                         "universe's width (default: %(default)s)")
     p.add_argument("--lr", type=positive_float, default=0.02, metavar="X",

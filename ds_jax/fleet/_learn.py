@@ -558,7 +558,7 @@ class LearnConfig(NamedTuple):
     courses: int = 16
     val_courses: int = 16
     test_courses: int = 32
-    sigma: float = 0.03
+    sigma: float = 0.01
     lr: float = 0.02
     resample: bool = True
     learn_weights: bool = False
@@ -703,7 +703,8 @@ def _summary(rr: RowResult, sl) -> dict:
     return {"n": int(f.size), "fitness": float(f.mean()), "success": float(s.mean()),
             "collision": float((c > 0).mean()), "collisions_mean": float(c.mean()),
             "within_020": float((np.isfinite(e) & (e <= 0.20)).mean()),
-            "max_deviation_mean_m": float(np.mean(np.where(np.isfinite(e), e, np.nan))),
+            "max_deviation_mean_m": float(e[np.isfinite(e)].mean()) if np.isfinite(e).any()
+            else None,
             "reached": float(r.mean()),
             "time_to_goal_mean_s": float(t[r].mean()) if r.any() else None,
             "diverged": float(np.asarray(rr.diverged)[sl].mean())}
@@ -814,6 +815,7 @@ def learn(out, config: LearnConfig = LearnConfig(), setup=None, base="tuned",
             grad_step, grad_compile_s = _cached(("grad", pkey, gsetup, c, lc.lr), lambda: _compile(
                 _grad_program(cached_flight(gsetup), space, fcfg, opt), state["theta"],
                 state["adam"], jnp.zeros((c,), jnp.int32)))
+            compile_s += grad_compile_s
         state.update(best_theta=jnp.zeros((d,), dtype), best_val=jnp.asarray(np.inf, dtype),
                      best_generation=jnp.asarray(-1, jnp.int32), key=key0,
                      generation=jnp.asarray(0, jnp.int32))
@@ -877,10 +879,13 @@ def learn(out, config: LearnConfig = LearnConfig(), setup=None, base="tuned",
                     new = dict(state, es=_strong(new_es), population=pop,
                                population_fitness=jnp.asarray(fit, dtype))
                 else:
+                    t2 = time.perf_counter()
                     th, adam, loss, gnorm, bad = grad_step(state["theta"], state["adam"],
                                                            jnp.asarray(tr, jnp.int32))
+                    grad_s = time.perf_counter() - t2
                     rec.update(loss=float(loss), grad_norm=float(gnorm),
-                               nonfinite_grad_entries=int(bad))
+                               nonfinite_grad_entries=int(bad), grad_s=grad_s,
+                               grad_flights_per_s=c / grad_s)
                     new = dict(state, theta=th, adam=_strong(adam))
                 if rec["val"]["fitness"] < float(state["best_val"]):
                     new.update(best_theta=jnp.asarray(mean, dtype),
@@ -890,8 +895,7 @@ def learn(out, config: LearnConfig = LearnConfig(), setup=None, base="tuned",
                 rec.update(best_generation=int(new["best_generation"]), flights=int(seeds.size),
                            fly_s=fly_s, flights_per_s=float(seeds.size / fly_s),
                            wall_s=time.perf_counter() - t0,
-                           compile_s=(compile_s if es_path else compile_s + grad_compile_s)
-                           if first else None)
+                           compile_s=compile_s if first else None)
                 first = False
                 state, gen = new, gen + 1
                 history.append(rec)
