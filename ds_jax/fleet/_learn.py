@@ -759,7 +759,8 @@ def learn(out, config: LearnConfig = LearnConfig(), setup=None, base="tuned",
         :class:`LearnResult`.
 
     Raises:
-        ValueError: bad settings; ``out`` holds a run with other settings.
+        ValueError: bad settings; the flights of one generation would not fit in memory
+            (``_sim.check_memory``); ``out`` holds a run with other settings.
         ImportError: ``method="es"`` without evosax installed.
         OutputLockedError: another live process is learning into ``out``
             (``ds_jax._util.output_lock``; an ``OSError``).
@@ -771,7 +772,13 @@ def learn(out, config: LearnConfig = LearnConfig(), setup=None, base="tuned",
         res.summary["learned"]["test"]["success"]
     """
     from .._util import output_lock
-    from ._sim import cached_flight, check_flight_config, check_setup
+    from ._sim import (
+        SWEEP_LOG_FIELDS,
+        cached_flight,
+        check_flight_config,
+        check_memory,
+        check_setup,
+    )
 
     lc = check_learn_config(config)
     setup = default_setup("kinematic") if setup is None else check_setup(setup)
@@ -784,6 +791,13 @@ def learn(out, config: LearnConfig = LearnConfig(), setup=None, base="tuned",
     fcfg = fcfg._replace(start_jitter=jnp.asarray(lc.start_jitter, fcfg.start_jitter.dtype))
     space = make_space(p0, c0, lc.learn_weights)
     dtype = jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
+    n_rows = (lc.population * lc.courses if lc.method == "es" else 0) + lc.courses + \
+        lc.val_courses
+    check_memory(setup, min(n_rows, lc.chunk or n_rows), courses=n_rows,
+                 fields=SWEEP_LOG_FIELDS, what=f"learn ({n_rows} flights per generation)")
+    if lc.method == "grad":  # the position log of every training flight, and its backward
+        check_memory(setup._replace(log_positions=True), 2 * lc.courses,
+                     courses=lc.courses, what=f"learn --method grad ({lc.courses} courses)")
     if lc.method == "es":  # fail fast when evosax is missing
         es, esp, ask, tell = _cached(
             ("es", lc.strategy, lc.population, lc.courses, space.size, lc.sigma, lc.lr,

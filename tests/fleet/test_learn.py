@@ -426,6 +426,17 @@ def test_learn_config_errors(tmp_path):
     assert not list(tmp_path.iterdir())
 
 
+def test_a_generation_that_does_not_fit_in_memory_is_refused(tmp_path, monkeypatch):
+    from ds_jax.fleet import _sim
+
+    one = _sim.log_bytes(TINY, None)  # what check_setup needs for one flight
+    monkeypatch.setattr(_sim, "memory_budget", lambda: int(1.5 * one))
+    big = LC._replace(population=8, courses=4, val_courses=4)  # 40 flights per program
+    with pytest.raises(ValueError, match=r"learn \(40 flights per generation\)"):
+        L.learn(tmp_path, big, TINY, progress=False)
+    assert not list(tmp_path.iterdir())
+
+
 def test_a_second_run_on_one_folder_is_refused(tmp_path):
     from ds_jax._util import OutputLockedError
 
