@@ -11,7 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _engine, _fll
+from . import _engine, _fll, _packed
 from ._structure import EngineParams, Structure, cast_params
 
 
@@ -264,13 +264,37 @@ def make_step(engine: Engine):
     return _stepper(engine.structure, _spec(engine.params))
 
 
+def _packing(structure: Structure, spec, jitted):
+    """``jitted`` itself, or for a large engine (``_engine.large``) a function that checks
+    the params against ``spec`` and packs them (``_packed.pack_params``) before calling
+    ``jitted``, which was built without a check: the compiled program then takes one array
+    per group of terms instead of one per term (compile time independent of the terms)."""
+    if not _engine.large(structure):
+        return jitted
+
+    @functools.wraps(jitted)
+    def packed(params, *args):
+        if not _packed.is_packed(params):
+            _check_params(spec, params, structure.name)
+        return jitted(_packed.pack_params(structure, params), *args)
+
+    return packed
+
+
+def _inner_spec(structure: Structure, spec):
+    """The spec checked inside the jitted function: none where :func:`_packing` checks."""
+    return None if _engine.large(structure) else spec
+
+
 @functools.lru_cache(maxsize=256)
 def _stepper(structure: Structure, spec):
+    inner = _inner_spec(structure, spec)
+
     def step(params, state, x):
-        _check_params(spec, params, structure.name)
+        _check_params(inner, params, structure.name)
         return _engine.step(structure, params, state, x)
 
-    return jax.jit(step)
+    return _packing(structure, spec, jax.jit(step))
 
 
 def init_state(engine: Engine, dtype=None):
@@ -281,13 +305,15 @@ def init_state(engine: Engine, dtype=None):
 
 @functools.lru_cache(maxsize=256)
 def _single(structure: Structure, spec=None):
+    inner = _inner_spec(structure, spec)
+
     def f(params, x):
-        _check_params(spec, params, structure.name)
+        _check_params(inner, params, structure.name)
         x = jnp.asarray(x)
         state = _engine.init_state(structure, x.dtype)
         return _engine.step(structure, params, state, x)[1]
 
-    return jax.jit(f)
+    return _packing(structure, spec, jax.jit(f))
 
 
 CENTROID_METHODS = ("grid", "levels")
@@ -332,6 +358,7 @@ def _rows(structure: Structure, chunk: int, spec=None):
             raise ValueError(f"xs must have shape (N, {n_in}) (one row per sample, inputs "
                              f"{[v.name for v in structure.inputs]}), got {xs.shape}")
 
+    spec = _inner_spec(structure, spec)
     if not _engine.batch_minor_supported(structure):
         one = _single(structure, spec)
 
@@ -345,7 +372,7 @@ def _rows(structure: Structure, chunk: int, spec=None):
     def block(params, xm):  # x (n_inputs, c), memberships -> (n_outputs, c)
         x, mus = xm
         state = _engine.init_state(structure, x.dtype)
-        return _engine.step(structure, params, state, x, memberships=mus)[1]
+        return _engine.step(structure, params, state, x, memberships=mus or None)[1]
 
     def g(params, xs):
         # batch-minor: every intermediate is (..., c) with the batch as the minor axis,
@@ -365,8 +392,11 @@ def _rows(structure: Structure, chunk: int, spec=None):
         if nc * c > n:  # pad with copies of the last row; their outputs are dropped
             xs = jnp.concatenate([xs, jnp.broadcast_to(xs[-1:], (nc * c - n, n_in))])
         xc = xs.reshape(nc, c, n_in).transpose(0, 2, 1)  # (nc, n_inputs, c)
-        mus = _engine.input_memberships(structure, params, xc.transpose(1, 0, 2))
-        mus = {i: m.transpose(1, 0, 2) for i, m in mus.items()}  # (nc, n_terms, c)
+        if _engine.large(structure):
+            mus = {}  # (nc, n_terms, c) memberships could outgrow memory: per chunk
+        else:
+            mus = _engine.input_memberships(structure, params, xc.transpose(1, 0, 2))
+            mus = {i: m.transpose(1, 0, 2) for i, m in mus.items()}  # (nc, n_terms, c)
         ys = jax.lax.map(functools.partial(block, params), (xc, mus))  # (nc, n_out, c)
         return ys.transpose(0, 2, 1).reshape(nc * c, n_out)[:n]
 
@@ -375,7 +405,7 @@ def _rows(structure: Structure, chunk: int, spec=None):
 
 @functools.lru_cache(maxsize=256)
 def _batch_fn(structure: Structure, chunk: int, spec=None):
-    return jax.jit(_rows(structure, chunk, spec))
+    return _packing(structure, spec, jax.jit(_rows(structure, chunk, spec)))
 
 
 def _default_chunk() -> int:
@@ -420,18 +450,21 @@ def make_batched_inference(engine: Engine, centroid: str = "grid", chunk: int | 
 @functools.lru_cache(maxsize=256)
 def _batched(structure: Structure, sequential: bool, spec=None):
     if sequential:
+        inner = _inner_spec(structure, spec)
+
         def run(params, xs):
-            _check_params(spec, params, structure.name)
+            _check_params(inner, params, structure.name)
             state = _engine.init_state(structure, xs.dtype)
             _, ys = jax.lax.scan(functools.partial(_engine.step, structure, params), state, xs)
             return ys
 
-        return jax.jit(run)
+        return _packing(structure, spec, jax.jit(run))
     if jax.default_backend() == "cpu":
         return _batch_fn(structure, BATCH_CHUNK, spec)
     # the batch-minor form is measured on CPU only; elsewhere evaluate keeps vmap
-    one = _single(structure, spec)
-    return jax.jit(lambda params, xs: jax.vmap(one, in_axes=(None, 0))(params, xs))
+    one = _single(structure, _inner_spec(structure, spec))
+    return _packing(structure, spec,
+                    jax.jit(lambda params, xs: jax.vmap(one, in_axes=(None, 0))(params, xs)))
 
 
 def _real(values, what: str) -> np.ndarray:
@@ -543,7 +576,10 @@ def evaluate(engine: Engine, inputs, params: EngineParams | None = None, *,
     spec = _spec(engine.params)
     if params is not None:
         _check_params(spec, params, engine.name)
-    p = cast_params(params if params is not None else engine.params, dtype)
+    p = params if params is not None else engine.params
+    if _engine.large(engine.structure):  # pack on the host first: one cast per group
+        p = _packed.pack_params(engine.structure, p)
+    p = cast_params(p, dtype)
     method = "levels" if xs.shape[0] >= LEVELS_MIN_BATCH else "grid"
     fn = _batched(_with_method(engine, method), engine.sequential, spec)
     if xs.shape[0] == 0:

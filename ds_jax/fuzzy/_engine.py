@@ -30,6 +30,7 @@ import numpy as np
 from . import _terms
 from ._norms import HEDGES, snorm, tnorm
 from ._ops import bound, safe_div
+from ._packed import TermTable, pack_terms
 from ._structure import (
     EngineParams,
     OutputVariable,
@@ -150,12 +151,9 @@ def step(structure: Structure, params: EngineParams, state: State, x, membership
 
     cache: dict = {}
     vectors: dict = {}  # batch-minor: input -> (n_terms, *batch) memberships
-    if nb:
+    if nb or _packed_inputs(P):
         vectors = dict(input_memberships(S, P, x, xin) if memberships is None else
                        memberships)
-        for i, vec in vectors.items():
-            for t in range(vec.shape[0]):
-                cache[(i, t)] = vec[t]
 
     def term_vector(i, hedges=()):
         """(n_terms, *batch) hedged memberships of all terms of input i, or None."""
@@ -163,6 +161,8 @@ def step(structure: Structure, params: EngineParams, state: State, x, membership
         return None if vec is None or not S.inputs[i].enabled else _apply_hedges(hedges, vec)
 
     def input_mu(i, t):
+        if (i, t) not in cache and i in vectors:
+            cache[(i, t)] = vectors[i][t]
         if (i, t) not in cache:
             var = S.inputs[i]
             cache[(i, t)] = _term_value(var.terms[t], P.inputs[i].terms[t], xin[i], env,
@@ -219,7 +219,19 @@ def step(structure: Structure, params: EngineParams, state: State, x, membership
             else:
                 d, f = _select(degree, pos), _select(fired.astype(degree.dtype), pos) > 0
             chains = [ch for _, _, ch in items]
-            if any(h for ch in chains for h in ch):
+            if len(chains) > UNROLL_MAX and any(h for ch in chains for h in ch):
+                # one hedged selection per distinct chain, in place (same values)
+                by_chain: dict = {}
+                for k, ch in enumerate(chains):
+                    if any(ch):
+                        by_chain.setdefault(ch, []).append(k)
+                for ch, ks in by_chain.items():
+                    ks = np.asarray(ks, np.int32)
+                    v = _select(d, ks)
+                    for h in ch:
+                        v = _apply_hedges(h, v)
+                    d = d.at[ks].set(v, mode="promise_in_bounds")
+            elif any(h for ch in chains for h in ch):
                 vals = []
                 for k, ch in enumerate(chains):
                     v = d[k]
@@ -284,6 +296,13 @@ def step(structure: Structure, params: EngineParams, state: State, x, membership
     return State(y, new_prev.astype(dtype)), y
 
 
+def large(structure: Structure) -> bool:
+    """Whether a variable has more than ``UNROLL_MAX`` terms: then the entry points pack
+    the term parameters (:func:`._packed.pack_params`) before their jit boundary and the
+    step evaluates terms per group of one kind."""
+    return any(len(v.terms) > UNROLL_MAX for v in structure.inputs + structure.outputs)
+
+
 SCAN_DEFUZZIFIERS = ("Bisector", "MeanOfMaximum", "SmallestOfMaximum", "LargestOfMaximum")
 
 
@@ -330,12 +349,55 @@ VECTOR_KINDS = frozenset(k for k in _terms.KINDS
                          if k not in ("Discrete", "Constant", "Linear", "Function"))
 
 
+def _packed_inputs(P: EngineParams) -> bool:
+    """Whether the input terms arrive packed (:mod:`._packed`: a large engine)."""
+    return any(isinstance(vp.terms, TermTable) for vp in P.inputs)
+
+
+def _group_memberships(kind, prm, x):
+    """(n, *x.shape) memberships of n terms of one kind, parameters ``prm`` (n, k), at x;
+    NaN where x is NaN (but for Constant terms), as :func:`_term_value`."""
+    if kind in VECTOR_KINDS:
+        p = prm.T.reshape(prm.shape[1:] + prm.shape[:1] + (1,) * x.ndim)
+        mu = _terms.KINDS[kind].membership(p, x[None])
+        mu = jnp.broadcast_to(mu, prm.shape[:1] + x.shape)
+    else:
+        mu = jax.vmap(lambda q: _terms.KINDS[kind].membership(q, x))(prm)
+    return mu if kind == "Constant" else jnp.where(jnp.isnan(x)[None], jnp.nan, mu)
+
+
+def _table_memberships(var, table: TermTable, x, used=None):
+    """(len(used), *x.shape) memberships of the terms ``used`` (default: all, in order) of
+    ``var`` from its packed parameters: one evaluation per group of terms of one kind, so
+    the traced program does not grow with the number of terms. None when a term needs
+    the engine's other values (Function, Linear)."""
+    lay = table.layout
+    if any(k in ("Function", "Linear") for k in lay.kinds):
+        return None
+    used = np.arange(len(lay.where)) if used is None else np.asarray(used)
+    if not len(used):
+        return jnp.zeros((0,) + x.shape, x.dtype)
+    parts, order = [], []
+    for g, (kind, members) in enumerate(zip(lay.kinds, lay.members)):
+        rows = [lay.where[t][1] for t in used if lay.where[t][0] == g]
+        if not rows:
+            continue
+        parts.append(_group_memberships(kind, table.group_rows(g, rows), x))
+        order += [int(k) for k, t in enumerate(used) if lay.where[t][0] == g]
+    mu = parts[0] if len(parts) == 1 else jnp.concatenate(parts)
+    inv = np.argsort(np.asarray(order))
+    return mu if np.array_equal(inv, np.arange(len(inv))) else _select(mu, inv)
+
+
 def _memberships(var, vp, x):
     """(n_terms, *batch) memberships of every term of ``var`` at x (*batch) as one
     elementwise computation, when its terms are of one kind in VECTOR_KINDS with
-    parameter vectors of one length; else None. The same values as term by term: a
-    stack of per-term results is a concatenation, which XLA's CPU backend does not
-    vectorise (a branch per element)."""
+    parameter vectors of one length, or when they come packed (any kinds but Function
+    and Linear); else None. The same values as term by term: a stack of per-term results
+    is a concatenation, which XLA's CPU backend does not vectorise (a branch per
+    element)."""
+    if isinstance(vp.terms, TermTable):
+        return _table_memberships(var, vp.terms, x)
     kinds = {t.kind for t in var.terms}
     if len(kinds) != 1 or not kinds <= VECTOR_KINDS:
         return None
@@ -379,11 +441,17 @@ def _block_degrees(block, prop_value, tree_value, conj, disj, dtype, block_input
             groups["or"].append((r, [pid(p) for p in chain]))
             continue
         groups["tree"].append((r, None))
-    vals = [prop_value(p) for p in props]
-    one, zero = len(vals), len(vals) + 1
-    pv = jnp.stack([jnp.broadcast_to(jnp.asarray(v, dtype), bshape) for v in vals] +
-                   [jnp.ones(bshape, dtype), jnp.zeros(bshape, dtype)])
     plist = list(props)
+    tree_shapes: dict = {}
+    if len(groups["tree"]) > UNROLL_MAX:
+        # many rules of mixed and/or: one evaluation per distinct tree shape, over the
+        # propositions of all rules of that shape
+        for r, _ in groups["tree"]:
+            key, leaves = _tree_shape(block.rules[r].antecedent)
+            tree_shapes.setdefault(key, []).append((r, [pid(p) for p in leaves]))
+        plist = list(props)
+    one, zero = len(plist), len(plist) + 1
+    pv = _proposition_values(plist, prop_value, term_vector, dtype, bshape)
     order, parts = [], []
     for name, pad, fn in (("and", one, conj), ("or", zero, disj)):
         g = groups[name]
@@ -413,13 +481,82 @@ def _block_degrees(block, prop_value, tree_value, conj, disj, dtype, block_input
                 cols.append(_select(pv, col))
         parts.append(cols[0] if width == 1 else _fold(fn, cols))
         order += [r for r, _ in g]
-    if groups["tree"]:
+    if tree_shapes:
+        for items in tree_shapes.values():
+            idx = np.array([ix for _, ix in items], np.int32)  # (n_shape_rules, n_leaves)
+            cols = iter([_select(pv, idx[:, j]) for j in range(idx.shape[1])])
+            parts.append(_tree_rows(block.rules[items[0][0]].antecedent, cols, conj, disj))
+            order += [r for r, _ in items]
+    elif groups["tree"]:
         parts.append(jnp.stack([tree_value(block.rules[r].antecedent, conj, disj)
                                 for r, _ in groups["tree"]]))
         order += [r for r, _ in groups["tree"]]
     deg = jnp.concatenate(parts) if len(parts) > 1 else parts[0]
     inv = np.argsort(np.array(order))
     return deg if np.array_equal(inv, np.arange(len(inv))) else deg[inv]
+
+
+SLICES_MAX = 64  # selections up to this size as static slices (more compile slowly)
+ONEHOT_MAX = 1 << 20  # one-sample selections as a one-hot product up to n x size entries
+UNROLL_MAX = 32  # terms, activations or propositions traced one by one up to this count
+EXACT_MAX_TERMS = 64  # terms of an output defuzzified by ExactCentroid
+TERM_BLOCK = 16  # terms (or activations) per step of the scans over large output sets
+
+
+def _tree_shape(node):
+    """(hashable shape of an antecedent with its propositions as blanks, propositions)."""
+    if isinstance(node, Proposition):
+        return "p", [node]
+    ka, la = _tree_shape(node.left)
+    kb, lb = _tree_shape(node.right)
+    return (node.op, ka, kb), la + lb
+
+
+def _tree_rows(node, cols, conj, disj):
+    """An antecedent tree evaluated on columns of proposition values, in leaf order."""
+    if isinstance(node, Proposition):
+        return next(cols)
+    a = _tree_rows(node.left, cols, conj, disj)
+    b = _tree_rows(node.right, cols, conj, disj)
+    return (conj if node.op == "and" else disj)(a, b)
+
+
+def _proposition_values(plist, prop_value, term_vector, dtype, bshape):
+    """(len(plist) + 2, *bshape): the value of every distinct proposition, then 1, then 0.
+
+    Up to ``UNROLL_MAX`` propositions one by one; beyond, the propositions on one input
+    with one hedge chain are one selection from that input's hedged term memberships,
+    so the program grows with the number of (input, hedges) pairs, not of propositions.
+    """
+    def row(v):
+        return jnp.broadcast_to(jnp.asarray(v, dtype), bshape)
+
+    ends = [jnp.ones(bshape, dtype), jnp.zeros(bshape, dtype)]
+    if len(plist) <= UNROLL_MAX:
+        return jnp.stack([row(prop_value(p)) for p in plist] + ends)
+    by_key: dict = {}
+    single = []
+    for k, pr in enumerate(plist):
+        if not pr.output and pr.term >= 0 and "any" not in pr.hedges:
+            by_key.setdefault((pr.var, pr.hedges), []).append(k)
+        else:
+            single.append(k)
+    parts, order = [], []
+    for (v, hed), ks in by_key.items():
+        vec = term_vector(v, hed)
+        if vec is None:
+            single += ks
+            continue
+        parts.append(_select(vec.astype(dtype), np.array([plist[k].term for k in ks])))
+        order += ks
+    if single:
+        parts.append(jnp.stack([row(prop_value(plist[k])) for k in single]))
+        order += single
+    parts.append(jnp.stack(ends))
+    order += [len(plist), len(plist) + 1]
+    pv = jnp.concatenate(parts)
+    inv = np.argsort(np.asarray(order))
+    return pv if np.array_equal(inv, np.arange(len(inv))) else _select(pv, inv)
 
 
 def _select(vec, idx):
@@ -429,8 +566,12 @@ def _select(vec, idx):
     sample a long selection is a one-hot matrix product: XLA's CPU gather is a scalar
     loop; a product with a 0/1 matrix is exact (every sum has one non-zero term) and
     vectorises. NaN entries are carried separately so a NaN proposition poisons only
-    the rules that use it, as in fuzzylite. In the batch-minor form every selected row
-    is a contiguous batch vector, so static row slices are cheapest at any length.
+    the rules that use it, as in fuzzylite. Up to ``SLICES_MAX`` entries (and in the
+    batch-minor form, where every selected row is a contiguous batch vector) static row
+    slices are cheapest; beyond, slices compile slowly (100 slices of a batch-minor
+    vector: 5 s of compile on the 2-core CPU, against 0.7 s for a gather), so a long
+    selection is one gather, as is a one-sample selection whose one-hot matrix would
+    exceed ``ONEHOT_MAX`` entries.
     """
     idx = np.asarray(idx)
     n, bshape = vec.shape[0], vec.shape[1:]
@@ -444,9 +585,13 @@ def _select(vec, idx):
             if np.array_equal(idx, pat):
                 v = vec.reshape((1, n, 1) + bshape)
                 return jnp.broadcast_to(v, (a, n, b) + bshape).reshape((-1,) + bshape)
-    if idx.size <= 64 or bshape:
+    if idx.size <= SLICES_MAX:
         # static slices, no gather (XLA's CPU gather of a batched operand is slow)
         return jnp.stack([vec[int(k)] for k in idx.reshape(-1)]).reshape(idx.shape + bshape)
+    if bshape or n * idx.size > ONEHOT_MAX:
+        # large engines: one gather, so the program does not grow with the selection
+        out = vec.at[jnp.asarray(idx.reshape(-1), np.int32)].get(mode="promise_in_bounds")
+        return out.reshape(idx.shape + bshape)
     onehot = np.zeros((vec.shape[0], idx.size), np.float32)
     onehot[idx.reshape(-1), np.arange(idx.size)] = 1.0
     oh = jnp.asarray(onehot, vec.dtype)
@@ -463,6 +608,11 @@ def _term_max(terms, degree):
     used = np.unique(terms)
     if np.array_equal(terms, used):
         return used, degree
+    if len(terms) > UNROLL_MAX:
+        # large engines: one segment maximum (exact, as the folds below)
+        seg = jnp.asarray(np.searchsorted(used, terms), np.int32)
+        w = jax.ops.segment_max(degree, seg, num_segments=len(used))
+        return used, (w if len(used) == 1 else jnp.maximum(w, 0.0))
     if degree.ndim == 1:
         mask = terms[None, :] == used[:, None]  # (n_used, k) static
         return used, jnp.max(jnp.where(mask, degree[None, :], 0.0), axis=1)
@@ -489,15 +639,96 @@ def _on_grid(env, xin, nb):
     return ({k: v[None] for k, v in env.items()}, [v[None] for v in xin])
 
 
+def _scanned(var: OutputVariable, op, chs) -> bool:
+    """Whether the output's set is aggregated by scans over blocks of terms (or
+    activations): more than ``UNROLL_MAX`` of them, and terms that depend on x alone
+    (not Function, Linear, Constant)."""
+    allterms = np.concatenate([c.terms for c in chs])
+    if len(allterms) <= UNROLL_MAX:
+        return False
+    return all(var.terms[t].kind not in TSK_KINDS for t in np.unique(allterms))
+
+
+def _output_table(var: OutputVariable, op, used, xs):
+    """(len(used), m) memberships of the output terms ``used`` at the points xs (m,)."""
+    if len(used) > UNROLL_MAX:
+        tab = _table_memberships(var, pack_terms(var, op.terms), xs, used)
+        if tab is not None:
+            return tab
+    return jnp.stack([_term_value(var.terms[t], op.terms[t], xs, {}, 0, []) for t in used])
+
+
+def _blocks_of(a, fill=0.0):
+    """``a`` (n, ...) zero-padded to whole blocks: (n_blocks, TERM_BLOCK, ...)."""
+    n = a.shape[0]
+    nblk = -(-n // TERM_BLOCK)
+    pad = nblk * TERM_BLOCK - n
+    if pad:
+        a = jnp.concatenate([a, jnp.full((pad,) + a.shape[1:], fill, a.dtype)])
+    return a.reshape((nblk, TERM_BLOCK) + a.shape[1:])
+
+
+def _max_implied(impl, tab, w, nb):
+    """max_j impl(tab[j], w[j]) for tab (n, m) and w (n, *batch): (m, *batch).
+
+    A scan over blocks of ``TERM_BLOCK`` terms (padding rows imply 0, which the maximum
+    of non-negative values ignores), so the program does not grow with n.
+    """
+    m = tab.shape[1]
+    col = (TERM_BLOCK, m) + (1,) * nb
+
+    def body(acc, tw):
+        t, ww = tw
+        v = impl(t.reshape(col), ww[:, None])
+        return jnp.maximum(acc, jnp.max(v, axis=0)), None
+
+    acc = jnp.zeros((m,) + w.shape[1:], jnp.result_type(tab, w))
+    acc, _ = jax.lax.scan(body, acc, (_blocks_of(tab), _blocks_of(w)))
+    return acc
+
+
+def _aggregate_scanned(var: OutputVariable, op, chs, xs, nb):
+    """The aggregated set of :func:`_aggregate_on` at xs (m,) for many terms/activations
+    (:func:`_scanned`): (m, *batch)."""
+    if var.aggregation in ("Maximum", None) and len({c.implication for c in chs}) == 1:
+        impl = tnorm(chs[0].implication or "Minimum")
+        used, wmax = _term_max(np.concatenate([c.terms for c in chs]),
+                               jnp.concatenate([c.degree for c in chs]))
+        return _max_implied(impl, _output_table(var, op, used, xs), wmax, nb)
+    # any other S-norm: a sequential fold over the activations in rule order
+    s = snorm(var.aggregation)
+    m = xs.shape[0]
+    dtype = jnp.result_type(xs, *[c.degree for c in chs])
+    acc = jnp.zeros((m,) + chs[0].degree.shape[1:], dtype)
+    for c in chs:
+        impl = tnorm(c.implication or "Minimum")
+        used = np.unique(c.terms)
+        tab = _output_table(var, op, used, xs)
+        rows = _blocks_of(jnp.asarray(np.searchsorted(used, c.terms), np.int32), 0)
+        col = (m,) + (1,) * nb
+
+        def body(a, rd, tab=tab, impl=impl):
+            r, d = rd
+            t = tab.at[r].get(mode="promise_in_bounds")  # (TERM_BLOCK, m)
+            for j in range(TERM_BLOCK):  # padding degrees are 0: s(a, T(mu, 0)) = a
+                a = s(a, impl(t[j].reshape(col), d[j][None]))
+            return a, None
+
+        acc, _ = jax.lax.scan(body, acc, (rows, _blocks_of(c.degree)))
+    return acc
+
+
 def _aggregate_on(var: OutputVariable, op, chs, xs, env, xin, n_in, nb=0):
     """Aggregated membership of the output's fuzzy set at points xs (m,), or (m, *batch)
     when the degrees carry ``nb`` trailing batch axes."""
     terms = var.terms
+    same_impl = len({c.implication for c in chs}) == 1
+    agg = var.aggregation
+    if _scanned(var, op, chs):
+        return _aggregate_scanned(var, op, chs, xs, nb)
     if nb:
         xs = xs.reshape(xs.shape + (1,) * nb)
         env, xin = _on_grid(env, xin, nb)
-    same_impl = len({c.implication for c in chs}) == 1
-    agg = var.aggregation
     if (agg in ("Maximum", None)) and same_impl:
         # max_r T(mu_t(x), w_r) = T(mu_t(x), max_r w_r): fold the rules per output term
         impl = tnorm(chs[0].implication or "Minimum")
@@ -561,6 +792,11 @@ def _defuzzify(var: OutputVariable, op, chs, env, xin, n_in, dtype, method="grid
     if kind == "Automatic":
         first = var.terms[chs[0].terms[0]].kind
         kind = "TakagiSugeno" if first in TSK_KINDS else "Tsukamoto"
+    if _weighted_by_group(var, op, chs):
+        w, wz = _weighted_rows(var, op, chs, name, kind, env, xin, n_in, lo, hi, nb)
+        if name == "WeightedSum":
+            return jnp.sum(wz, axis=0), valid
+        return jnp.sum(wz, axis=0) / jnp.sum(w, axis=0), valid
     for c in chs:
         impl = tnorm(c.implication) if (name == "CenterAverage" and c.implication) else None
         for k, t in enumerate(c.terms):
@@ -590,6 +826,61 @@ def _defuzzify(var: OutputVariable, op, chs, env, xin, n_in, dtype, method="grid
     return jnp.sum(wz, axis=0) / jnp.sum(w, axis=0), valid
 
 
+def _weighted_by_group(var: OutputVariable, op, chs) -> bool:
+    """Whether the weighted defuzzifier runs per group of terms (:func:`_weighted_rows`):
+    more than ``UNROLL_MAX`` activations and no Function term."""
+    allterms = np.concatenate([c.terms for c in chs])
+    return (len(allterms) > UNROLL_MAX and
+            all(var.terms[t].kind != "Function" for t in np.unique(allterms)))
+
+
+def _weighted_rows(var: OutputVariable, op, chs, name, kind, env, xin, n_in, lo, hi, nb):
+    """(w, w·z), each (n_activations, *batch) in activation order, for the weighted
+    defuzzifiers: the per-activation loop of :func:`_defuzzify` evaluated once per group
+    of terms of one kind (:mod:`._packed`), with the same values."""
+    table = pack_terms(var, op.terms)  # a no-op for packed params
+    lay = table.layout
+    ws, wzs = [], []
+    for c in chs:
+        impl = tnorm(c.implication) if (name == "CenterAverage" and c.implication) else None
+        fired = c.fired.astype(c.degree.dtype)
+        parts_w, parts_wz, order = [], [], []
+        for g, gkind in enumerate(lay.kinds):
+            ks = [j for j, t in enumerate(c.terms) if lay.where[t][0] == g]
+            if not ks:
+                continue
+            prm = table.group_rows(g, [lay.where[c.terms[j]][1] for j in ks])  # (n, k)
+            d = _select(c.degree, np.array(ks))
+            f = _select(fired, np.array(ks)) > 0
+            rep = var.terms[c.terms[ks[0]]]
+            if name == "CenterAverage":
+                h = prm[:, -1] if _terms.KINDS[gkind].has_height else jnp.ones(len(ks),
+                                                                                  d.dtype)
+                z = _lead(jax.vmap(lambda q, k=gkind: _terms.center(k, q))(prm), nb)
+                w = impl(_lead(h.astype(d.dtype), nb), d) if impl else d
+            elif kind == "TakagiSugeno":
+                z = jax.vmap(lambda q, x, t=rep: _term_value(t, q, x, env, n_in, xin))(prm, d)
+                w = d
+            else:
+                inv = _terms.KINDS[gkind].tsukamoto
+                if inv is None:
+                    raise ValueError(
+                        f"output {var.name!r}: term {rep.name!r} ({gkind}) is not "
+                        "monotonic; Tsukamoto needs Ramp, Sigmoid, SShape, ZShape or Concave")
+                z = jax.vmap(lambda q, x, inv=inv: inv(q, x, lo, hi))(prm, d)
+                w = d
+            w = jnp.broadcast_to(w, d.shape)
+            parts_w.append(jnp.where(f, w, 0.0))
+            parts_wz.append(jnp.where(f, w * z, 0.0))
+            order += ks
+        inv_order = np.argsort(np.asarray(order))
+        for parts, out in ((parts_w, ws), (parts_wz, wzs)):
+            a = jnp.concatenate(parts) if len(parts) > 1 else parts[0]
+            out.append(a if np.array_equal(inv_order, np.arange(len(order))) else
+                       _select(a, inv_order))
+    return jnp.concatenate(ws), jnp.concatenate(wzs)
+
+
 MAX_LEVEL_TERMS = 8
 GRID_BLOCK = 100  # grid points per step of the batch-minor grid centroid
 PIVOTS = 16  # first level-search steps done as one comparison with P pivots
@@ -616,7 +907,7 @@ def _centroid_blocked(var: OutputVariable, op, chs, xs, nb):
     used, w = _term_max(np.concatenate([c.terms for c in chs]),
                         jnp.concatenate([c.degree for c in chs]))
     res, n = xs.shape[0], len(used)
-    tab = jnp.stack([_term_value(var.terms[t], op.terms[t], xs, {}, 0, []) for t in used])
+    tab = _output_table(var, op, used, xs)
     # at least two blocks: XLA inlines a one-trip loop, and the fusion would come back
     nblk = max(2, -(-res // GRID_BLOCK)) if res > 1 else 1
     g = -(-res // nblk)
@@ -631,7 +922,10 @@ def _centroid_blocked(var: OutputVariable, op, chs, xs, nb):
         num, den = carry
         t = jax.lax.dynamic_slice_in_dim(tab, k * g, g, axis=1)
         x = jax.lax.dynamic_slice_in_dim(xs, k * g, g).reshape(col)
-        agg = _fold(jnp.maximum, [impl(t[j].reshape(col), w[j][None]) for j in range(n)])
+        if n > UNROLL_MAX:
+            agg = _max_implied(impl, t, w, nb)
+        else:
+            agg = _fold(jnp.maximum, [impl(t[j].reshape(col), w[j][None]) for j in range(n)])
         if pad:
             agg = jnp.where(jax.lax.dynamic_slice_in_dim(ok, k * g, g).reshape(col), agg, 0.0)
         # both sums over the block's points as one (2, g) x (g, *batch) product
@@ -860,6 +1154,9 @@ def _term_vertices(term, p):
 
 def exact_centroid_supported(var: OutputVariable, implications) -> str | None:
     """None when the exact centroid applies to this output, else the reason."""
+    if len(var.terms) > EXACT_MAX_TERMS:
+        return (f"it has {len(var.terms)} terms; the exact centroid intersects every pair "
+                f"of terms, so it takes at most {EXACT_MAX_TERMS}")
     bad = [t.name for t in var.terms if not _terms.KINDS[t.kind].piecewise_linear]
     if bad:
         return f"terms {bad} are not piecewise linear"
