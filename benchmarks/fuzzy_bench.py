@@ -21,6 +21,7 @@ Usage::
     python benchmarks/fuzzy_bench.py --quick         # smoke run (< 2 min)
     python benchmarks/fuzzy_bench.py --gpu           # ds_jax rows only, large batches (H100)
     python benchmarks/fuzzy_bench.py --peers-only    # peers only (no ds_jax), nothing written
+    python benchmarks/fuzzy_bench.py --compile       # compile time against rules and terms
 
 Results are printed as plain-text tables and written to a section of ``docs/benchmarks.md``
 delimited by ``<!-- fuzzy_bench:{cpu|gpu} start/end -->`` (other sections are kept).
@@ -1127,6 +1128,93 @@ def _rel(p) -> str:
         return str(p)
 
 
+# ---- compile time against the rule base's size (issue 18 item 3) --------------------------
+COMPILE_SIZES = [(100, 10), (1_000, 10), (10_000, 10), (100_000, 10), (100, 1_000),
+                 (100, 10_000)]
+
+
+def synthetic_fll(n_rules: int, n_terms: int, kind: str = "mamdani", seed: int = 0) -> str:
+    """A generated engine: 2 inputs of ``n_terms`` triangles, ``n_rules`` random 2-input
+    and-rules, one output (Mamdani: ``n_terms`` triangles, Centroid 100; TS: constants)."""
+    rng = np.random.default_rng(seed)
+    c = np.linspace(0.0, 1.0, n_terms)
+    w = 1.5 / max(n_terms - 1, 1)
+    tri = [f"Triangle {a - w:.9f} {a:.9f} {a + w:.9f}" for a in c]
+    out = ["Engine: synthetic"]
+    for i in range(2):
+        out += [f"InputVariable: x{i}", "  range: 0 1"]
+        out += [f"  term: t{t} {tri[t]}" for t in range(n_terms)]
+    out += ["OutputVariable: y", "  range: 0 1", "  default: nan"]
+    if kind == "mamdani":
+        out += ["  aggregation: Maximum", "  defuzzifier: Centroid 100"]
+        out += [f"  term: o{t} {tri[t]}" for t in range(n_terms)]
+    else:
+        out += ["  aggregation: none", "  defuzzifier: WeightedAverage TakagiSugeno"]
+        out += [f"  term: o{t} Constant {a:.9f}" for t, a in enumerate(c)]
+    out += ["RuleBlock: rules", "  conjunction: Minimum",
+            f"  implication: {'Minimum' if kind == 'mamdani' else 'none'}",
+            "  activation: General"]
+    a, b, o = rng.integers(n_terms, size=(3, n_rules))
+    out += [f"  rule: if x0 is t{i} and x1 is t{j} then y is o{k}" for i, j, k in zip(a, b, o)]
+    return "\n".join(out) + "\n"
+
+
+def _compile_worker(n_rules: int, n_terms: int, kind: str) -> int:
+    """One size in a fresh process: load, first call (trace + compile + run), next call."""
+    text = synthetic_fll(n_rules, n_terms, kind)
+    import jax.numpy as jnp
+
+    from ds_jax import fuzzy
+
+    t0 = time.perf_counter()
+    eng = fuzzy.load_fll(text)
+    t1 = time.perf_counter()
+    xs = jnp.asarray(np.random.default_rng(1).random((1024, 2)), jnp.float32)
+    g = fuzzy.make_batched_inference(eng)
+    p = fuzzy.cast_params(eng.params, jnp.float32)
+    t2 = time.perf_counter()
+    g(p, xs).block_until_ready()
+    t3 = time.perf_counter()
+    g(p, xs).block_until_ready()
+    t4 = time.perf_counter()
+    print(json.dumps({"rules": n_rules, "terms": n_terms, "kind": kind, "load_s": t1 - t0,
+                      "first_s": t3 - t2, "next_s": t4 - t3}))
+    return 0
+
+
+def compile_report(timeout: float) -> tuple[str, str]:
+    """The compile-time table: each size in its own process (a cold compile)."""
+    rows = []
+    cases = [(r, t, "mamdani") for r, t in COMPILE_SIZES] + [(100_000, 10, "ts")]
+    for r, t, kind in cases:
+        cmd = [sys.executable, str(Path(__file__).resolve()), "--compile-worker",
+               "--rules", str(r), "--terms", str(t), "--kind", kind]
+        print(f"[fuzzy_bench] compile {kind} rules={r} terms={t} ...", file=sys.stderr)
+        try:
+            res = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+            d = json.loads(res.stdout.strip().splitlines()[-1])
+            rows.append([kind, fmt_count(r), fmt_count(t), f"{d['load_s']:.2f}",
+                         f"{d['first_s']:.2f}", f"{d['next_s'] * 1e3:.1f}",
+                         f"{d['first_s'] - d['next_s']:.2f}"])
+        except (subprocess.TimeoutExpired, IndexError, json.JSONDecodeError) as e:
+            rows.append([kind, fmt_count(r), fmt_count(t), "-", f"failed: {type(e).__name__}",
+                         "-", "-"])
+    head = ["engine", "rules", "terms per variable", "load s", "first call s", "next call ms",
+            "compile s (first - next)"]
+    note = (f"Machine: {machine_summary()}. `make_batched_inference` on 1,024 float32 rows of "
+            "a generated engine (2 inputs, random 2-input and-rules, one output; "
+            "`synthetic_fll`), each size in a fresh process. The first call traces, compiles "
+            "and runs; compile ≈ first − next. Target: ≤ 5 s compile for 100,000 rules. Before "
+            "issue 18 (b72483d, same machine): 2,000 rules 0.99 s trace + 3.97 s compile, "
+            "100 rules × 300 terms 0.59 + 3.02 s, 5,000 rules 18 s, 20,000 rules or 10,000 terms "
+            "minutes (\"very slow compile\"). Rerun: `python benchmarks/fuzzy_bench.py "
+            "--compile`.")
+    plain = plain_table(head, rows)
+    md = "## Fuzzy engine compile time against the rule base\n\n" + markdown_table(head, rows) \
+        + "\n\n" + note + "\n"
+    return plain, md
+
+
 def main(argv: list[str] | None = None) -> int:
     global BENCH_PATH
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
@@ -1152,13 +1240,31 @@ def main(argv: list[str] | None = None) -> int:
                     help="before measuring, wait up to SECONDS for the 1-minute load average "
                          "to drop below 0.5 x usable cores (shared machines)")
     ap.add_argument("--json", default=None, help="also dump raw rows/checks to this JSON file")
+    ap.add_argument("--compile", action="store_true",
+                    help="only the compile-time table (rules 100 .. 100,000, terms 10 .. "
+                         "10,000), written to its own section")
     # internal
+    ap.add_argument("--compile-worker", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--rules", type=int, help=argparse.SUPPRESS)
+    ap.add_argument("--terms", type=int, help=argparse.SUPPRESS)
+    ap.add_argument("--kind", default="mamdani", help=argparse.SUPPRESS)
     ap.add_argument("--worker", choices=["ds_jax"], help=argparse.SUPPRESS)
     ap.add_argument("--dtype", choices=["float32", "float64"], help=argparse.SUPPRESS)
     ap.add_argument("--spec", help=argparse.SUPPRESS)
     ap.add_argument("--result", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
 
+    if args.compile_worker:
+        return _compile_worker(args.rules, args.terms, args.kind)
+    if args.compile:
+        plain, md = compile_report(args.worker_timeout)
+        print(plain)
+        if not args.no_write:
+            out = Path(args.out) if args.out else DEFAULT_OUT
+            write_markdown_section(out, "fuzzy_bench:compile", md)
+            print(f"[fuzzy_bench] wrote section fuzzy_bench:compile to {_rel(out)}",
+                  file=sys.stderr)
+        return 0
     if args.worker:
         spec = json.loads(Path(args.spec).read_text())
         spec["dtype"] = args.dtype
