@@ -97,3 +97,38 @@ def test_a_run_killed_with_sigkill_is_taken_over_by_the_next(tmp_path):
                            progress=False)
     assert rc == 0 and "resumed" in (out / "report.md").read_text(encoding="utf-8")
     assert not (out / LOCK_NAME).exists()
+
+
+def test_library_writers_replace_files_atomically(tmp_path, monkeypatch):
+    """``write_fll(path=)``, ``write_tum_trajectory``, ``write_redwood_log`` and
+    ``write_mot`` write a temporary file and rename it: when the rename fails (a kill at
+    that moment) the old file is intact and no temporary file is left (they wrote in place
+    before, so the old content was gone)."""
+    import numpy as np
+
+    from ds_jax import _util, fuzzy, spatial
+
+    eng = fuzzy.load_fll("Engine: e\nInputVariable: x\n  range: 0 1\n  term: a Triangle 0 0.5 1\n")
+    traj = spatial.Trajectory(np.array([0.0, 1.0]), np.tile(np.eye(4), (2, 1, 1)))
+    writers = {
+        "e.fll": lambda p: fuzzy.write_fll(eng, path=p),
+        "t.txt": lambda p: spatial.write_tum_trajectory(p, traj),
+        "r.log": lambda p: spatial.write_redwood_log(p, np.tile(np.eye(4), (2, 1, 1))),
+        "m.txt": lambda p: spatial.write_mot(p, np.array([1]), np.array([1]),
+                                             np.array([[0.0, 0.0, 1.0, 1.0]])),
+    }
+
+    def broken_replace(src, dst):
+        raise OSError("killed at the rename")
+
+    for name, write in writers.items():
+        target = tmp_path / name
+        target.write_text("old\n")
+        monkeypatch.setattr(_util.os, "replace", broken_replace)
+        with pytest.raises(OSError, match="killed at the rename"):
+            write(target)
+        monkeypatch.undo()
+        assert target.read_text() == "old\n", name
+        assert sorted(f.name for f in tmp_path.iterdir() if f.name.startswith(".")) == [], name
+        write(target)  # and a normal write replaces it
+        assert target.read_text() != "old\n", name

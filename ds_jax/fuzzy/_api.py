@@ -190,8 +190,9 @@ def write_fll(engine: Engine, params: EngineParams | None = None, dialect: int |
     text = _fll.format_fll(engine.structure, params if params is not None else engine.params,
                            dialect)
     if path is not None:
-        with open(path, "w", encoding="utf-8") as fh:
-            fh.write(text)
+        from .._util import atomic_text
+
+        atomic_text(path, text)
     return text
 
 

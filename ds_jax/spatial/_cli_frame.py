@@ -38,7 +38,7 @@ import json
 import math
 import pathlib
 
-from .._util import positive_float, positive_int, standalone_main
+from .._util import atomic_text, positive_float, positive_int, standalone_main
 
 TRACKER_CHOICES = ("kalman", "syntax", "none")
 
@@ -178,7 +178,7 @@ def _detector(args):
 def _write_json(path: str, doc) -> pathlib.Path:
     out = pathlib.Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n", encoding="utf-8")
+    atomic_text(out, json.dumps(doc, indent=1, allow_nan=False) + "\n")
     return out
 
 

@@ -26,7 +26,7 @@ import json
 import math
 import pathlib
 
-from .._util import standalone_main
+from .._util import atomic_text, standalone_main
 from ._io import data_warnings_as_lines
 from ._metrics import DISTANCES, evaluate_mot, read_mot
 
@@ -84,7 +84,7 @@ def _cmd_mot(args) -> int:
                for k, v in d.items()}
         doc.update(gt=str(args.gt), hyp=str(args.hyp), distance=args.distance,
                    threshold=args.threshold)
-        out.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+        atomic_text(out, json.dumps(doc, indent=2) + "\n")
     return 0
 
 

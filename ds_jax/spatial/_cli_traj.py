@@ -22,7 +22,7 @@ import argparse
 import json
 import pathlib
 
-from .._util import positive_int, standalone_main
+from .._util import atomic_text, positive_int, standalone_main
 from ._io import data_warnings_as_lines
 from ._trajectory import ALIGNMENTS, TRAJ_MAX_DIFFERENCE, ate, rpe
 
@@ -87,7 +87,7 @@ def _report(args, result, extra: dict) -> int:
         doc = {k: stats[k] for k in ("rmse", "mean", "median", "max", "std", "min")}
         doc.update(n=int(result.errors.size), unit="m", gt=str(args.gt), est=str(args.est),
                    align=args.align, max_diff=args.max_diff, **extra)
-        out.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+        atomic_text(out, json.dumps(doc, indent=2) + "\n")
     return 0
 
 

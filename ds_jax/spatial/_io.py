@@ -35,6 +35,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .._util import atomic_text
+
 PathLike = str | os.PathLike
 
 TUM_DEPTH_SCALE = 5000.0  # depth PNG units per metre (TUM RGB-D)
@@ -524,7 +526,7 @@ def write_tum_trajectory(path: PathLike, trajectory: Trajectory) -> pathlib.Path
     lines = ["# timestamp tx ty tz qx qy qz qw"]
     for t, T, qq in zip(ts, P, q):
         lines.append(" ".join(repr(float(v)) for v in (t, *T[:3, 3], *qq)))
-    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    atomic_text(path, "\n".join(lines) + "\n")
     return path
 
 
@@ -589,7 +591,7 @@ def write_redwood_log(path: PathLike, poses, meta=None) -> pathlib.Path:
         out.append(" ".join(str(int(v)) for v in m))
         out.extend(" ".join(repr(float(v)) for v in row) for row in T)
     path = pathlib.Path(path)
-    path.write_text("\n".join(out) + "\n", encoding="utf-8")
+    atomic_text(path, "\n".join(out) + "\n")
     return path
 
 

@@ -66,6 +66,8 @@ from typing import NamedTuple
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from .._util import atomic_text
+
 DISTANCES = ("iou", "euclidean")
 MOSTLY_TRACKED = 0.8  # share of frames matched (>=)
 MOSTLY_LOST = 0.2  # share of frames matched (<)
@@ -835,4 +837,4 @@ def write_mot(path, frame, ids, box=None, *, conf=None, xyz=None) -> None:
              f"{c[k]:.6g},{x[k, 0]:.9g},{x[k, 1]:.9g},{x[k, 2]:.9g}" for k in range(n)]
     p = pathlib.Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    p.write_text("\n".join(lines) + ("\n" if lines else ""), encoding="utf-8")
+    atomic_text(p, "\n".join(lines) + ("\n" if lines else ""))
