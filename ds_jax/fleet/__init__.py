@@ -171,5 +171,6 @@ from ._learn import (
     split_seeds,
     theta_to_params,
 )
+from .study import learned_params
 
 __all__ = sorted(name for name in dir() if not name.startswith("_"))

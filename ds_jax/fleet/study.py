@@ -248,14 +248,46 @@ def formation_distances(cfg) -> dict:
 # ----------------------------------------------------------------------------- runs
 
 
+#: The named controller variants of :func:`flight_settings` (and ``--variant``).
+VARIANTS = ("design", "tuned", "learned")
+
+#: Folder of the shipped ``learned`` variant (``engines/*.fll`` and ``config.json``).
+LEARNED_DIR = pathlib.Path(__file__).resolve().parent / "learned"
+
+
+def learned_params():
+    """``(params, cfg, fcfg)`` of the shipped ``learned`` variant: the export of the first
+    device run (kinematic SNES from ``tuned``, the mean of generation 39;
+    ``sims/runs/fleet_learn_kinematic_h200``), read from :data:`LEARNED_DIR` by
+    :func:`~ds_jax.fleet.load_learned` (float64 leaves under ``jax_enable_x64``, else
+    float32)."""
+    from ._learn import load_learned
+
+    return load_learned(LEARNED_DIR)
+
+
 def flight_settings(name: str, overrides: dict | None = None):
-    """``(params, cfg, fcfg)`` of a named variant: ``"design"`` (defaults) or ``"tuned"``
-    (:data:`TUNED`), with optional extra ``overrides``."""
+    """``(params, cfg, fcfg)`` of a named variant, with optional extra ``overrides``.
+
+    Args:
+        name: ``"design"`` (the defaults), ``"tuned"`` (the defaults with :data:`TUNED`) or
+            ``"learned"`` (:func:`learned_params`).
+        overrides: ``{setting: value}`` applied on top by
+            :func:`~ds_jax.fleet.apply_settings` (names: ``ds_jax.fleet._sweep.AXES``).
+
+    Raises:
+        ValueError: ``name`` is not one of :data:`VARIANTS`.
+    """
     from ._config import default_config, default_params
     from ._sim import default_flight_config
     from ._sweep import apply_settings
 
-    p, c, f = default_params(), default_config(), default_flight_config()
+    if name not in VARIANTS:
+        raise ValueError(f"variant: expected one of {', '.join(VARIANTS)}, got {name!r}")
+    if name == "learned":
+        p, c, f = learned_params()
+    else:
+        p, c, f = default_params(), default_config(), default_flight_config()
     settings = dict(TUNED) if name == "tuned" else {}
     settings.update(overrides or {})
     if settings:
@@ -363,7 +395,9 @@ def _setup_dict(setup) -> dict:
 
 #: Batch horizons [s] per variant (full, quick): the design's leader cruises at 0.68 m/s, the
 #: tuned one at 0.25 m/s (30 m courses: ~45 s and ~125 s of flight plus the detours).
-HORIZONS = {"design": (90.0, 60.0), "tuned": (180.0, 170.0)}
+#: The learned variant (trained from ``tuned``, time to goal about the same) flies the tuned
+#: horizons.
+HORIZONS = {"design": (90.0, 60.0), "tuned": (180.0, 170.0), "learned": (180.0, 170.0)}
 
 
 def batch_setup(quick: bool, gpu: bool, variant: str = "design"):
