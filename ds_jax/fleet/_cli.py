@@ -3,12 +3,13 @@
 ::
 
     ds-jax fleet fly --course thesis|random --seed S --mode mjx|kinematic --out DIR
-                     [--variant tuned|design] [--horizon S (260)] [--sensing sr4000|omniscient]
+                     [--variant tuned|design|learned] [--horizon S (260)]
+                     [--sensing sr4000|omniscient]
                      [--rays NHxNV] [--points M] [--n-face F] [--dt S] [--substeps K]
     ds-jax fleet sweep --out DIR --axis NAME=V1,V2,... [--axis ...] [--courses B]
                        [--seed S] [--mode kinematic|mjx] [--horizon S] [...]
     ds-jax fleet batch --out DIR [--courses B (1024)] [--chunk K] [--seed S]
-                       [--variant both|design|tuned] [--quick]
+                       [--variant both|all|design|tuned|learned] [--quick]
 
 ``fly`` writes ``DIR/metrics.json`` (at least ``collisions``, ``max_distance_deviation_m``,
 ``reached_goal``; every :class:`~ds_jax.fleet._sim.FlightMetrics` field plus the setup),
@@ -86,8 +87,10 @@ def _setup_args(p: argparse.ArgumentParser, mode_default: str, horizon: float,
                    help="physics time step, s (default: %(default)s)")
     p.add_argument("--substeps", type=positive_int, default=25, metavar="K",
                    help="physics steps per control period (default: %(default)s)")
-    p.add_argument("--variant", choices=("design", "tuned"), default=variant_default,
-                   help="controller settings: as designed, or ds_jax.fleet.study.TUNED "
+    p.add_argument("--variant", choices=("design", "tuned", "learned"),
+                   default=variant_default,
+                   help="controller settings: as designed, ds_jax.fleet.study.TUNED, or the "
+                        "shipped learned controllers (fleet.learned_params()) "
                         "(default: %(default)s)")
 
 
@@ -135,8 +138,10 @@ def add_parsers(subparsers) -> None:
                         "a CPU)")
     b.add_argument("--seed", type=int, default=2021, metavar="S",
                    help="(default: %(default)s, the study's)")
-    b.add_argument("--variant", choices=("design", "tuned", "both"), default="both",
-                   help="controller settings (default: %(default)s)")
+    b.add_argument("--variant", choices=("design", "tuned", "learned", "both", "all"),
+                   default="both",
+                   help="controller settings; both: design and tuned, all: design, tuned and "
+                        "learned (default: %(default)s)")
     b.add_argument("--quick", action="store_true",
                    help="the study's quick settings (shorter horizon; smaller sensor on a CPU)")
     b.set_defaults(fleet_handler=cmd_batch)
@@ -295,7 +300,8 @@ def _batch(args) -> int:
     from . import study
 
     out = pathlib.Path(args.out)
-    variants = ("design", "tuned") if args.variant == "both" else (args.variant,)
+    variants = {"both": ("design", "tuned"), "all": ("design", "tuned", "learned")}.get(
+        args.variant, (args.variant,))
     doc, summs = {}, {}
     for v in variants:
         bt = study.batch(out, args.quick, v, n_courses=args.courses, chunk=args.chunk,
