@@ -441,7 +441,6 @@ def _block_degrees(block, prop_value, tree_value, conj, disj, dtype, block_input
             groups["or"].append((r, [pid(p) for p in chain]))
             continue
         groups["tree"].append((r, None))
-    plist = list(props)
     tree_shapes: dict = {}
     if len(groups["tree"]) > UNROLL_MAX:
         # many rules of mixed and/or: one evaluation per distinct tree shape, over the
@@ -449,7 +448,7 @@ def _block_degrees(block, prop_value, tree_value, conj, disj, dtype, block_input
         for r, _ in groups["tree"]:
             key, leaves = _tree_shape(block.rules[r].antecedent)
             tree_shapes.setdefault(key, []).append((r, [pid(p) for p in leaves]))
-        plist = list(props)
+    plist = list(props)
     one, zero = len(plist), len(plist) + 1
     pv = _proposition_values(plist, prop_value, term_vector, dtype, bshape)
     order, parts = [], []
