@@ -16,19 +16,7 @@ line on stderr (``ds_jax.cli.main`` turns ``ValueError`` into that line).
 
 from __future__ import annotations
 
-import argparse
-
-from .._util import positive_float, positive_int
-
-
-def _nonneg_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {v}")
-    return v
+from .._util import nonneg_int, positive_float, positive_int
 
 
 def add_learn_parser(subparsers) -> None:
@@ -57,7 +45,7 @@ def add_learn_parser(subparsers) -> None:
                    help="training courses per generation (default: %(default)s)")
     p.add_argument("--val-courses", type=positive_int, default=16, metavar="V",
                    help="validation courses (default: %(default)s)")
-    p.add_argument("--test-courses", type=_nonneg_int, default=32, metavar="T",
+    p.add_argument("--test-courses", type=nonneg_int, default=32, metavar="T",
                    help="test courses flown at the end (default: %(default)s)")
     p.add_argument("--mode", choices=("kinematic", "mjx"), default="kinematic",
                    help="physics (default: %(default)s)")
