@@ -30,7 +30,14 @@ from ._errors import FllError
 from ._expr import Expression, parse_expression
 from ._norms import HEDGES, SNORMS, TNORMS
 from ._ops import MACHEPS
-from ._structure import EngineParams, OutputParams, Structure, VariableParams, cast_params
+from ._structure import (
+    SEMANTICS,
+    EngineParams,
+    OutputParams,
+    Structure,
+    VariableParams,
+    cast_params,
+)
 from ._terms import KINDS, center, membership
 
 __all__ = [
@@ -38,6 +45,7 @@ __all__ = [
     "HEDGES",
     "KINDS",
     "MACHEPS",
+    "SEMANTICS",
     "SNORMS",
     "TNORMS",
     "Engine",

@@ -131,7 +131,7 @@ class Engine:
 
 
 def load_fll(path_or_text, default_resolution: int = 100, *,
-             duplicate_terms: str = "error") -> Engine:
+             duplicate_terms: str = "error", semantics: str = "fuzzylite6") -> Engine:
     """Loads a fuzzylite engine from an ``.fll`` path or FLL text.
 
     Both dialects are read: fuzzylite 5.x (``activation:`` T-norm, ``accumulation:``) and
@@ -148,6 +148,9 @@ def load_fll(path_or_text, default_resolution: int = 100, *,
             (default) refuses it: fuzzylite 5-7 (C++) binds rules to the first such term,
             pyfuzzylite 8 to the last. ``"first"`` reproduces fuzzylite C++ (its example
             ``juggler.fll`` and its ``.fld`` depend on it), ``"last"`` pyfuzzylite 8.
+        semantics: ``"fuzzylite6"`` (default: fuzzylite 6.0, the thesis's era) or
+            ``"fuzzylite8"`` (pyfuzzylite 8.0.6 / fuzzylite C++ main), kept in
+            ``engine.structure.semantics``; docs/fuzzy.md lists what differs.
 
     Returns:
         An :class:`Engine`.
@@ -158,6 +161,7 @@ def load_fll(path_or_text, default_resolution: int = 100, *,
         FileNotFoundError: the path does not exist.
         IsADirectoryError: the path is a directory.
         TypeError: ``path_or_text`` is neither a str nor an os.PathLike.
+        ValueError: ``semantics`` is not one of ``"fuzzylite6"``, ``"fuzzylite8"``.
 
     Example:
         >>> eng = load_fll('''Engine: e
@@ -178,7 +182,8 @@ def load_fll(path_or_text, default_resolution: int = 100, *,
         >>> eng.input_names, eng.output_names
         (('x',), ('y',))
     """
-    structure, params = _fll.parse_fll(path_or_text, default_resolution, duplicate_terms)
+    structure, params = _fll.parse_fll(path_or_text, default_resolution, duplicate_terms,
+                                       semantics)
     return Engine(structure, params)
 
 

@@ -37,6 +37,7 @@ from ._structure import (
     Structure,
     Term,
     VariableParams,
+    check_semantics,
 )
 
 MAX_VARIABLES = 1_000
@@ -217,8 +218,10 @@ def _norm_value(tok, table, line, what):
     return tok
 
 
-def parse_fll(path_or_text, default_resolution: int = 100, duplicate_terms: str = "error"):
+def parse_fll(path_or_text, default_resolution: int = 100, duplicate_terms: str = "error",
+              semantics: str = "fuzzylite6"):
     """Parses FLL into ``(Structure, EngineParams)``. See ``load_fll``."""
+    check_semantics(semantics)
     if (isinstance(default_resolution, bool) or not isinstance(default_resolution, int)
             or not 1 <= default_resolution <= MAX_RESOLUTION):
         raise ValueError(f"default_resolution must be an int in [1, {MAX_RESOLUTION}], "
@@ -293,7 +296,7 @@ def parse_fll(path_or_text, default_resolution: int = 100, duplicate_terms: str 
     if first:
         raise FllError(f"{where} is not an FLL engine: it is empty or only comments")
     return _build(name, description, inputs, outputs, blocks, dialect, default_resolution,
-                  duplicate_terms)
+                  duplicate_terms, semantics)
 
 
 def _check_term_numbers(kname: str, tname: str, nums: list, ln: int):
@@ -542,7 +545,10 @@ def _uses_op(node, op):
 
 
 def _build(name, description, inputs, outputs, blocks, dialect, default_resolution,
-           duplicate_terms="error"):
+           duplicate_terms="error", semantics="fuzzylite6"):
+    """``(Structure, EngineParams)`` of parsed variables and blocks (``_Var``/``_Block``);
+    the readers of other formats build through here too."""
+    check_semantics(semantics)
     # variable names are unique (checked where they are declared)
     for v in inputs + outputs:
         v.term_index = {}
@@ -595,7 +601,8 @@ def _build(name, description, inputs, outputs, blocks, dialect, default_resoluti
         rb.append(RuleBlock(b.name, tuple(rules), b.enabled, b.conjunction, b.disjunction,
                             b.implication, b.activation, b.description))
         weights.append(np.asarray(w, np.float64))
-    structure = Structure(name, tuple(in_vars), tuple(out_vars), tuple(rb), dialect, description)
+    structure = Structure(name, tuple(in_vars), tuple(out_vars), tuple(rb), dialect, description,
+                          semantics=semantics)
     params = EngineParams(tuple(in_params), tuple(out_params), tuple(weights))
     return structure, params
 

@@ -131,6 +131,8 @@ class Structure:
             grid point; cheapest per parameter set) or ``"levels"`` (level-set tables built
             once per parameter set, then O(n log resolution) per inference; fastest for
             large batches sharing one parameter set). Same sum, other order.
+        semantics: ``"fuzzylite6"`` (fuzzylite 6.0 C++, the default) or ``"fuzzylite8"``
+            (pyfuzzylite 8.0.6 / fuzzylite C++ main); docs/fuzzy.md lists the differences.
     """
 
     name: str
@@ -141,6 +143,20 @@ class Structure:
     description: str = ""
     threshold: float = 1e-6
     centroid_method: str = "grid"
+    semantics: str = "fuzzylite6"
+
+    def __post_init__(self):
+        check_semantics(self.semantics)
+
+
+SEMANTICS = ("fuzzylite6", "fuzzylite8")
+
+
+def check_semantics(semantics) -> str:
+    """``semantics`` itself if it is one of ``SEMANTICS``, else a ValueError naming it."""
+    if not isinstance(semantics, str) or semantics not in SEMANTICS:
+        raise ValueError(f"semantics must be one of {SEMANTICS}, got {semantics!r}")
+    return semantics
 
 
 class VariableParams(NamedTuple):
