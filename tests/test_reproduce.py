@@ -166,7 +166,9 @@ def test_cli_only_lists_fleet_and_rejects_unknown(capsys):
 # ------------------------------------------------------------------ markdown -> HTML
 
 
-def test_markdown_to_html_subset(tmp_path):
+def test_markdown_to_html(tmp_path):
+    """markdown-it-py renders the page; ds_jax's part is embedding the images found under
+    ``base``, keeping the runner's section anchors and escaping any other raw HTML."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -178,33 +180,28 @@ def test_markdown_to_html_subset(tmp_path):
     fig.savefig(tmp_path / "sub" / "a b.png")
     plt.close(fig)
     lines = [
-        "# Title & <things>", "", '<a id="sec"></a>', "",
-        "A paragraph with `x < y | z`, **bold**, _italic_ and [a link](#sec).",
-        "Second line of it.", "", "* one", "* two `t`", "  continued", "",
-        "1. first", "2. second", "",
+        "# Title & <things>", "", '<a id="sec"></a>', "", "## Section", "",
+        "A paragraph with `x < y`, **bold**, _italic_ and [a link](#sec).",
+        "Second line of it. <script>alert(1)</script>", "", "* one", "* two `t`", "",
         "| q | v \\| w |", "|---|---|", "| `k\\|j` | 1 < 2 |", "| ![fig](sub/a%20b.png) | x |",
         "", "```", "code <b>not bold</b>", "```", "",
         "![missing](nope.png)",
     ]
     page_text = reproduce.markdown_to_html("\n".join(lines), tmp_path)
-    page = html.parser.HTMLParser()
-    page.feed(page_text)  # well-formed enough to parse
     p = _Html()
     p.feed(page_text)
+    p.close()
     assert p.rows == [["q", "v | w"], ["k|j", "1 < 2"], ["", "x"]]
     png = (tmp_path / "sub" / "a b.png").read_bytes()
     assert png.startswith(PNG_MAGIC)
     assert p.images == ["data:image/png;base64," + base64.b64encode(png).decode(),
                         "nope.png"]  # a missing file keeps its link
-    assert "<h1" in page_text and "Title &amp; &lt;things&gt;" in page_text
-    assert '<a id="sec"></a>' in page_text and '<a href="#sec">a link</a>' in page_text
-    assert "<code>x &lt; y | z</code>" in page_text
-    assert "<strong>bold</strong>" in page_text and "<em>italic</em>" in page_text
-    assert "Second line of it." in page_text and p.tags.count("p") == 2
-    assert "<ul><li>one</li><li>two <code>t</code> continued</li></ul>" in page_text
-    assert "<ol><li>first</li><li>second</li></ol>" in page_text
-    assert "<pre><code>code &lt;b&gt;not bold&lt;/b&gt;</code></pre>" in page_text
-    assert "<script" not in page_text and "http" not in page_text.split("<body>")[1]
+    body = page_text.split("<body>")[1]
+    assert '<a id="sec"></a>' in body and '<a href="#sec">a link</a>' in body
+    assert "Title &amp; &lt;things&gt;" in body and "<script" not in body
+    assert "<code>x &lt; y</code>" in body and "&lt;b&gt;not bold" in body
+    assert {"h1", "h2", "strong", "em", "ul", "li", "pre", "table"} <= set(p.tags)
+    assert p.tags.count("li") == 2 and "http" not in body
     with pytest.raises(TypeError, match="text"):
         reproduce.markdown_to_html(b"# x")
 
@@ -308,17 +305,18 @@ def _tank(monkeypatch):
 
 
 def _tiny_distil(monkeypatch):
-    from ds_jax import _cli_distil
+    from ds_jax import distil
+    from ds_jax.distil import study
 
-    monkeypatch.setattr(_cli_distil, "QUICK_DATASET", {
+    monkeypatch.setattr(distil, "QUICK_DATASET", {
         "diameters": (6.0,), "voxel_size": 0.4, "shares": (0.2, 0.6), "modes": ("grouped",)})
-    monkeypatch.setattr(_cli_distil, "QUICK_TRAIN", {"epochs": 3, "batch_size": 32,
-                                                     "checkpoint_every": 3, "patience": 3})
+    monkeypatch.setattr(distil, "QUICK_TRAIN", {"epochs": 3, "batch_size": 32,
+                                                "checkpoint_every": 3, "patience": 3})
 
     def forbid(m):
-        m.setattr(_cli_distil, "distil", lambda *a, **k: pytest.fail("retrained"))
+        m.setattr(distil, "distil", lambda *a, **k: pytest.fail("retrained"))
 
-    return (lambda out: reproduce.distil(out, True)), forbid
+    return (lambda out: study.distil_study(out, quick=True, progress=False)), forbid
 
 
 #: Each study with headline rows -> (monkeypatch -> (call the study alone, forbid

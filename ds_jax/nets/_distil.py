@@ -4,7 +4,7 @@ The thesis replaces its per-voxel fuzzy confidence model by a 4-6-1 tansig/purel
 trained on the teacher's outputs (ch.3 §4.6, Fig.14, eq.12-13; MATLAB's toolbox, 70/15/15
 split, MSE 8.21e-4 / 8.21e-4 / 8.16e-4 on train / validation / test). This module is the
 generic part: fit an :class:`~ds_jax.nets.MLPParams` to rows ``(x, y)``; the confidence
-data set itself lives in ``ds_jax._cli_distil`` (it needs ``ds_jax.tank``, and ``nets``
+data set itself lives in :mod:`ds_jax.distil` (it needs ``ds_jax.tank``, and ``nets``
 depends on nothing of ours).
 
 Training (all of it inside ``jax.jit``):

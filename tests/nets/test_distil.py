@@ -1,4 +1,4 @@
-"""Confidence-net distillation (ds_jax.nets._distil, ds_jax._cli_distil; thesis ch.3 §4.6).
+"""Confidence-net distillation (ds_jax.nets._distil, ds_jax.distil, ds_jax._cli_distil; ch.3 §4.6).
 
 Oracles: brute-force numpy neighbour search for the features, the public
 ``ds_jax.tank.voxel_confidence`` for the targets, the FIS's plateau value worked out by hand
@@ -25,9 +25,11 @@ import jax
 import numpy as np
 import pytest
 
-from ds_jax import _cli_distil as D
+from ds_jax import _cli_distil as C
 from ds_jax import cli, nets
+from ds_jax import distil as D
 from ds_jax._util import ArtefactWarning, current_umask
+from ds_jax.distil import _confidence as DC
 from ds_jax.nets import _distil as T
 
 TINY = D.DatasetConfig(diameters=(10.0,), voxel_size=0.4, shares=(0.2, 0.6), seed=0)
@@ -298,7 +300,7 @@ def test_train_config_and_fit_reject_bad_input(rows):
 def _parse(argv):
     p = argparse.ArgumentParser(prog="ds-jax")
     sub = p.add_subparsers(dest="command", required=True)
-    D.add_parsers(sub)
+    C.add_parsers(sub)
     return p.parse_args(argv)
 
 
@@ -375,7 +377,7 @@ _KILLED = """
 import os, signal, sys
 import jax
 jax.config.update("jax_enable_x64", True)  # as the suite (tests/conftest.py)
-from ds_jax import _cli_distil as D
+from ds_jax import distil as D
 
 def die(n, _states):
     if n >= 4:
@@ -413,7 +415,7 @@ def test_cli_errors(tmp_path):
         args.distil_handler(args)
     with pytest.raises(SystemExit):
         _parse(["distil", "--out", str(tmp_path), "--hidden", "0"])
-    assert D.main(["export", "--out", str(tmp_path), "--only", "nope"]) == 2
+    assert C.main(["export", "--out", str(tmp_path), "--only", "nope"]) == 2
 
 
 def test_cli_export_writes_engines_net_and_index(quick_run, tmp_path):
@@ -451,7 +453,7 @@ def test_a_file_that_is_not_a_data_set_is_never_overwritten(tmp_path, capsys, ro
     mine.write_text("1 2 3\n4 5 6\n")
     before = mine.read_bytes()
     out = tmp_path / "out"
-    assert D.main(["distil", "--quick", "--out", str(out), "--dataset", str(mine)]) == 2
+    assert C.main(["distil", "--quick", "--out", str(out), "--dataset", str(mine)]) == 2
     err = _one_error_line(capsys)
     assert "mydata.txt" in err and "not a ds_jax distillation data set" in err
     assert "refusing to overwrite" in err
@@ -484,7 +486,7 @@ def test_a_hand_edited_data_set_is_rebuilt(tiny, tmp_path, monkeypatch):
     with pytest.raises(ValueError, match="do not match the data set's sha256"):
         D.load_dataset(p)
     builds = []
-    monkeypatch.setattr(D, "build_dataset", lambda cfg, log=None: builds.append(cfg) or tiny)
+    monkeypatch.setattr(DC, "build_dataset", lambda cfg, log=None: builds.append(cfg) or tiny)
     with pytest.warns(ArtefactWarning, match="rebuilding the data set"):
         got, cached = D.load_or_build_dataset(p, TINY)
     assert not cached and builds == [TINY]
@@ -500,11 +502,11 @@ def test_a_hand_edited_data_set_is_rebuilt(tiny, tmp_path, monkeypatch):
 def test_a_data_set_without_a_content_hash_is_rebuilt(tiny, tmp_path, monkeypatch):
     p = tmp_path / "dataset.npz"
     blob = np.frombuffer(json.dumps(tiny.meta).encode(), np.uint8)  # the old header
-    np.savez(p, __ds_jax_header__=blob, **{k: getattr(tiny, k) for k in D._ARRAYS})
-    monkeypatch.setattr(D, "build_dataset", lambda cfg, log=None: tiny)
+    np.savez(p, __ds_jax_header__=blob, **{k: getattr(tiny, k) for k in DC._ARRAYS})
+    monkeypatch.setattr(DC, "build_dataset", lambda cfg, log=None: tiny)
     with pytest.warns(ArtefactWarning, match="no content hash"):
         assert D.load_or_build_dataset(p, TINY)[1] is False
-    assert "content_sha256" in D._dataset_header(p)
+    assert "content_sha256" in DC._dataset_header(p)
 
 
 # --------------------------------------------------------------- the --out lock (item 7)
@@ -524,9 +526,9 @@ def test_two_runs_on_one_out_are_refused(tmp_path, capsys):
                          text=True)
     try:
         assert p.stdout.readline().strip() == "held"
-        assert D.main(["distil", "--quick", "--seed", "1", "--out", str(out)]) == 2
+        assert C.main(["distil", "--quick", "--seed", "1", "--out", str(out)]) == 2
         assert f"in use by pid {p.pid}" in _one_error_line(capsys)
-        assert D.main(["export", "--out", str(out), "--only", "tank_relevance"]) == 2
+        assert C.main(["export", "--out", str(out), "--only", "tank_relevance"]) == 2
         assert f"in use by pid {p.pid}" in _one_error_line(capsys)
         assert sorted(f.name for f in out.iterdir()) == [".ds_jax.lock"]
     finally:
@@ -536,7 +538,7 @@ def test_two_runs_on_one_out_are_refused(tmp_path, capsys):
 
 def test_trained_line_counts_this_run_and_the_total():
     fresh = T.FitResult(None, None, (0,), 0, 8, False, None, 1.25)
-    assert D._trained_line(fresh) == "trained 8 epochs in 1.2 s: "
+    assert DC._trained_line(fresh) == "trained 8 epochs in 1.2 s: "
     resumed = fresh._replace(epochs_run=8, resumed_from=4)
-    assert D._trained_line(resumed) == ("trained 4 epochs in this run (8 in total, resumed "
+    assert DC._trained_line(resumed) == ("trained 4 epochs in this run (8 in total, resumed "
                                         "at epoch 4) in 1.2 s: ")
