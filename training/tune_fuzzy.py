@@ -1,6 +1,6 @@
 """Tune the fleet's membership functions by gradient descent through the closed loop.
 
-A thin entry point over :func:`ds_jax.fleet._tune.tune`: Adam (optax) on log factors of MF
+A thin entry point over :func:`ds_jax.fleet.tune`: Adam (optax) on log factors of MF
 scalings (``mf:<engine>.<in|out><i>``) and optional config numbers, flying the kinematic
 physics with the smooth leader switch (differentiable), then the result is confirmed by
 flying the hard-switch loop in MJX mode on the thesis course. Writes ``OUT/tune.json``
@@ -57,6 +57,13 @@ def parse_args(argv=None):
     return a
 
 
+def _json_default(x):
+    """numpy scalars and arrays as JSON numbers and lists."""
+    import numpy as np
+
+    return np.asarray(x).tolist()
+
+
 def main(argv=None) -> int:
     a = parse_args(argv)
     import jax
@@ -65,9 +72,15 @@ def main(argv=None) -> int:
 
     jax.config.update("jax_enable_x64", True)
     from ds_jax import fleet
-    from ds_jax.fleet import study
-    from ds_jax.fleet._sim import FlightSetup, default_flight_config, make_flight
-    from ds_jax.fleet._tune import confirm, tune, tuned_settings
+    from ds_jax.fleet import (
+        FlightSetup,
+        confirm,
+        default_flight_config,
+        make_flight,
+        study,
+        tune,
+        tuned_settings,
+    )
 
     out = pathlib.Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -108,7 +121,8 @@ def main(argv=None) -> int:
                theta0=theta0, fcfg=fcfg, progress=progress)
     print("tuned:", res.values)
     doc = {"names": list(res.names), "values": res.values, "history": res.history,
-           "grad_norms": res.grad_norms, "setup": study._setup_dict(setup),
+           "grad_norms": res.grad_norms,
+           "setup": {**setup._asdict(), "sensor": setup.sensor._asdict()},
            "wall_s": time.time() - t0}
     if not a.no_confirm:
         mjx = study.thesis_setup()
@@ -120,7 +134,7 @@ def main(argv=None) -> int:
             m = doc[f"mjx_{k}"]
             print(f"MJX {k}: collisions {m['collisions']}, max deviation "
                   f"{m['max_distance_deviation_m']:.3f} m, reached {m['reached_goal']}")
-    (out / "tune.json").write_text(json.dumps(doc, indent=1, default=study._json_default)
+    (out / "tune.json").write_text(json.dumps(doc, indent=1, default=_json_default)
                                    + "\n")
     import matplotlib
 

@@ -152,7 +152,7 @@ def add_parsers(subparsers) -> None:
 
 
 def add_sweep_args(s: argparse.ArgumentParser) -> None:
-    """The arguments of ``sweep`` (shared with ``training/sweep_fuzzy.py``)."""
+    """The arguments of ``sweep`` (shared with ``training/sweep_fleet.py``)."""
     from ._sweep import AXES
 
     s.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")

@@ -14,13 +14,13 @@ The batch axis (parameter sets) is sharded over every device with
 
 Examples::
 
-    python training/sweep_fuzzy_parameters.py --out runs/sweep.npz
-    python training/sweep_fuzzy_parameters.py --cpu-devices 4 --devices 4 --chunk 8 \\
+    python training/sweep_fuzzy_sets.py --out runs/sweep.npz
+    python training/sweep_fuzzy_sets.py --cpu-devices 4 --devices 4 --chunk 8 \\
         --checkpoint-dir runs/ck --resume --out runs/sweep.npz
-    python training/sweep_fuzzy_parameters.py --processes 2 --chunk 8 --out runs/sweep.npz
+    python training/sweep_fuzzy_sets.py --processes 2 --chunk 8 --out runs/sweep.npz
     # on each of several hosts (process 0's host at 10.0.0.1), i = 0, 1, ...:
     DS_JAX_COORDINATOR=10.0.0.1:12345 DS_JAX_NUM_PROCESSES=2 DS_JAX_PROCESS_ID=i \
-        python training/sweep_fuzzy_parameters.py --chunk 64 --out runs/sweep.npz
+        python training/sweep_fuzzy_sets.py --chunk 64 --out runs/sweep.npz
 
 Outputs: ``--out`` (.npz: scales_a, scales_b, inputs, outputs (n_a, n_b, n_x, n_out),
 baseline (n_x, n_out), summary (n_a, n_b, n_out), nan_fraction, meta) and a PNG heatmap
@@ -77,7 +77,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--timeout", type=float, default=3600,
                    help="seconds allowed to a --processes run")
     p.add_argument("--float32", action="store_true", help="compute in float32")
-    p.add_argument("--out", default="runs/sweep_fuzzy_parameters.npz", help="result .npz")
+    p.add_argument("--out", default="runs/sweep_fuzzy_sets.npz", help="result .npz")
     p.add_argument("--png", default=None, help="heatmap path [--out with .png]")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     a = p.parse_args(argv)
