@@ -2,8 +2,9 @@
 
 Modules (thesis section → module): RGB-D and trajectory input (``_io``), egomotion from
 visual odometry or given poses (``_egomotion``, ch.6 §II-B.1), trajectory metrics ATE/RPE
-(``_trajectory``), the YOLO detector on onnxruntime and the darknet importer
-(``_detector``, ``_darknet``), lexical analysis — tokens (``_lexical``, ch.6 eq.1-5),
+(``_trajectory``; KITTI/EuRoC readers ``_traj_io``, figures ``_traj_plot``), the YOLO
+detector on onnxruntime and the darknet importer (``_detector``, ``_darknet``), lexical
+analysis — tokens (``_lexical``, ch.6 eq.1-5),
 syntax analysis with both thesis matchers (``_syntax``, eq.6-8 corrected), our Kalman
 tracker (``_tracker``), prediction and collision alerts (``_prediction``, eq.9-10
 corrected), CLEAR-MOT / IDF1 (``_metrics``), videos and top views of a run (``_video``).
@@ -27,8 +28,13 @@ _EXPORTS = {
         "pose_matrix", "quaternion_to_matrix", "read_frame", "read_redwood_log",
         "read_tum_list", "read_tum_trajectory", "write_redwood_log", "write_tum_trajectory"),
     "_trajectory": (
-        "ErrorStats", "TrajectoryError", "associate_trajectories", "ate", "rpe",
+        "DELTA_UNITS", "ErrorStats", "POSE_RELATIONS", "TrajectoryError",
+        "associate_trajectories", "ate", "rotation_angle", "rpe", "rpe_pairs",
         "umeyama_alignment"),
+    "_traj_io": (
+        "TRAJECTORY_FORMATS", "detect_trajectory_format", "read_euroc_trajectory",
+        "read_kitti_trajectory", "read_trajectory"),
+    "_traj_plot": ("plot_trajectory_error",),
     "_detector": ("YoloDetector", "Detections", "nms", "decode_darknet", "load_names"),
     "_darknet": ("darknet_to_onnx", "parse_cfg", "read_weights"),
     "_lexical": ("Tokens", "lexical_analysis", "lexical_from_detections", "lexical_tokens",

@@ -1,22 +1,36 @@
 """Trajectory error metrics: ATE (absolute trajectory error) and RPE (relative pose error).
 
 Definitions follow Sturm et al. (IROS 2012, the TUM RGB-D benchmark) as implemented by
-evo (Grupp 2017), so the numbers reproduce ``evo_ape tum GT EST -a`` and
-``evo_rpe tum GT EST -a --delta N --delta_unit f`` (checked to 1e-6 m against
-evo 1.38.1's results in ``shared/data/external/trajectories-tum``):
+evo (Grupp 2017), so the numbers reproduce ``evo_ape tum GT EST -a [--pose_relation R]``
+and ``evo_rpe tum GT EST --delta D --delta_unit {f,m,d,r} [--pose_relation R] [--all_pairs]``
+(checked to 1e-9 against evo 1.38.1 on the TUM trajectories of
+``shared/data/external/trajectories-tum``):
 
 association  for every stamp of the SHORTER trajectory, the nearest stamp of the other
-             (``|Δt| <= max_difference``, 0.01 s); not one-to-one (as evo).
+             (``|Δt| <= max_difference``, 0.01 s); not one-to-one (as evo). KITTI files have
+             no stamps: both must hold the same number of poses, paired by index.
 alignment    ``"se3"``: rotation R and translation t minimising Σ|p_gt - (R p_est + t)|²
              (Umeyama 1991 without scale, = Horn 1987); ``"sim3"``: with a scale s;
              ``"none"``. Computed on the associated positions, applied to the estimate.
-ATE          ``e_i = |t_est,i (aligned) - t_gt,i|`` (evo's APE, translation part).
-RPE          ``E_i = (Q_i⁻¹ Q_{i+Δ})⁻¹ (P_i⁻¹ P_{i+Δ})``, Q = ground truth, P = estimate,
-             ``e_i = |trans(E_i)|``; pairs ``(0, Δ), (Δ, 2Δ), ...`` (evo's default) or every
-             ``(i, i+Δ)`` with ``all_pairs=True``; Δ counted in associated poses.
-statistics   rmse, mean, median, std (population, ddof 0), min, max, in metres.
+error pose   ATE: ``E_i = P_i⁻¹ Q_i``; RPE: ``E_i = (Q_i⁻¹ Q_j)⁻¹ (P_i⁻¹ P_j)`` for a pose
+             pair (i, j); Q = ground truth, P = (aligned) estimate.
+relation     what is measured of E_i (evo's ``--pose_relation``): ``trans_part`` |t(E_i)| m
+             (ATE: |p_est - p_gt|); ``rot_part`` ‖R(E_i) - I‖_F; ``full`` ‖E_i - I₄‖_F
+             (both unitless); ``angle_rad`` / ``angle_deg`` the rotation angle of R(E_i),
+             ``atan2(|vee(R - Rᵀ)|/2, (tr R - 1)/2)``.
+RPE pairs    delta in frames (``"f"``): ``(0, Δ), (Δ, 2Δ), ...`` or every ``(i, i+Δ)`` with
+             ``all_pairs``; in metres (``"m"``): consecutive pairs where the path length
+             walked since the last pair's end first reaches Δ, or with ``all_pairs`` for
+             every i the j whose path length from i is nearest Δ, kept if within
+             ``delta_tol·Δ``; in degrees/radians (``"d"``/``"r"``): the same with the
+             summed angles between successive poses, or with ``all_pairs`` every (i, j)
+             whose direct angle is within Δ ± ``delta_tol·Δ``. Pairs are picked on the
+             (aligned) ESTIMATE, as evo does, unless ``pairs_from_reference``.
+statistics   rmse, mean, median, std (population, ddof 0), min, max, in the relation's unit.
 
-Host-side numpy: these are evaluation tools, not traced code.
+Host-side numpy: these are evaluation tools, not traced code. Memory is linear in the
+number of poses (the all-pairs angle search works in blocks; its time is quadratic, as
+evo's).
 """
 
 from __future__ import annotations
@@ -27,14 +41,20 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._io import Trajectory, check_poses, read_tum_trajectory
+from ._io import Trajectory, check_poses
+from ._traj_io import read_trajectory
 
 ALIGNMENTS = ("se3", "sim3", "none")
+POSE_RELATIONS = ("trans_part", "rot_part", "full", "angle_deg", "angle_rad")
+DELTA_UNITS = ("f", "m", "d", "r")  # frames, metres, degrees, radians (evo's --delta_unit)
+UNITS = {"trans_part": "m", "rot_part": "", "full": "", "angle_deg": "deg", "angle_rad": "rad"}
 TRAJ_MAX_DIFFERENCE = 0.01  # s, evo's default t_max_diff
+DELTA_TOL = 0.1  # relative, evo's default rel_delta_tol (all-pairs search only)
+_BLOCK = 1 << 21  # pose pairs per block of the all-pairs angle search (16 MiB of float64)
 
 
 class ErrorStats(NamedTuple):
-    """Summary of per-pose errors (metres)."""
+    """Summary of per-pose errors (in the unit of the pose relation: m, deg, rad or none)."""
 
     rmse: float
     mean: float
@@ -60,14 +80,19 @@ class TrajectoryError(NamedTuple):
     """Result of :func:`ate` / :func:`rpe`."""
 
     stats: ErrorStats
-    errors: np.ndarray  # (M,) metres, one per associated pose (ATE) or pose pair (RPE)
+    errors: np.ndarray  # (M,) one per associated pose (ATE) or pose pair (RPE), in `unit`
     timestamps: np.ndarray  # (M,) s: the estimate's stamp (ATE) / the pair's first (RPE)
     rotation: np.ndarray  # (3, 3) alignment rotation applied to the estimate
     translation: np.ndarray  # (3,) alignment translation, metres
     scale: float  # alignment scale (1 unless "sim3")
+    unit: str = "m"  # "m", "deg", "rad" or "" (rot_part, full)
+    pose_relation: str = "trans_part"
+    reference: Trajectory | None = None  # the associated ground truth (N poses)
+    estimate: Trajectory | None = None  # the associated estimate after alignment (N poses)
+    pairs: np.ndarray | None = None  # (M, 2) RPE pose pairs (i, j), indices into the above
 
 
-def _as_trajectory(x, name: str) -> Trajectory:
+def _as_trajectory(x, name: str, file_format: str = "auto") -> tuple[Trajectory, str]:
     if isinstance(x, Trajectory):
         ts = np.asarray(x.timestamps, dtype=np.float64)
         P = check_poses(x.poses, f"{name}.poses")
@@ -76,28 +101,45 @@ def _as_trajectory(x, name: str) -> Trajectory:
                              f"{ts.shape}")
         if len(P) == 0:
             raise ValueError(f"{name}: empty trajectory")
-        return Trajectory(ts, P)
+        return Trajectory(ts, P), "array"
     if isinstance(x, (str, os.PathLike)):
-        return read_tum_trajectory(x)
-    raise TypeError(f"{name}: expected a Trajectory or a TUM trajectory file path, got "
-                    f"{type(x).__name__}")
+        return read_trajectory(x, file_format)
+    raise TypeError(f"{name}: expected a Trajectory or a trajectory file path (TUM, KITTI or "
+                    f"EuRoC), got {type(x).__name__}")
+
+
+def _load_pair(reference, estimate, file_format: str):
+    ref, f_ref = _as_trajectory(reference, "reference", file_format)
+    est, f_est = _as_trajectory(estimate, "estimate", file_format)
+    if "kitti" in (f_ref, f_est):
+        if f_ref != f_est:
+            raise ValueError(f"KITTI pose files have no timestamps: reference ({f_ref}) and "
+                             f"estimate ({f_est}) must both be KITTI files")
+        if len(ref.timestamps) != len(est.timestamps):
+            raise ValueError(f"KITTI pose files are paired pose by pose, but {reference} has "
+                             f"{len(ref.timestamps)} poses and {estimate} has "
+                             f"{len(est.timestamps)}")
+    return ref, est
 
 
 def associate_trajectories(reference, estimate, max_difference: float = TRAJ_MAX_DIFFERENCE,
-                           offset: float = 0.0) -> tuple[Trajectory, Trajectory]:
+                           offset: float = 0.0, file_format: str = "auto"
+                           ) -> tuple[Trajectory, Trajectory]:
     """Pairs the poses of two trajectories by timestamp (evo's rule, see module docstring).
 
     Args:
-        reference, estimate: :class:`Trajectory` or TUM file paths.
+        reference, estimate: :class:`Trajectory` or trajectory file paths.
         max_difference: seconds. offset: seconds added to the estimate's stamps.
+        file_format: of files: ``"auto"``, ``"tum"``, ``"kitti"`` or ``"euroc"``
+            (:func:`read_trajectory`).
 
     Returns:
         (reference, estimate) reduced to the matched poses, in the shorter one's order.
 
     Raises:
-        ValueError: no stamps match.
+        ValueError: no stamps match; two KITTI files of different lengths.
     """
-    ref, est = _as_trajectory(reference, "reference"), _as_trajectory(estimate, "estimate")
+    ref, est = _load_pair(reference, estimate, file_format)
     if not (isinstance(max_difference, (int, float)) and math.isfinite(max_difference)
             and max_difference >= 0):
         raise ValueError(f"max_difference: expected a number >= 0 seconds, got "
@@ -178,30 +220,10 @@ def _aligned(ref: Trajectory, est: Trajectory, align: str):
     return P, R, t, s
 
 
-def ate(reference, estimate, align: str = "se3", max_difference: float = TRAJ_MAX_DIFFERENCE,
-        offset: float = 0.0) -> TrajectoryError:
-    """Absolute trajectory error, translation part (evo ``evo_ape ... [-a | -as]``).
-
-    Args:
-        reference: ground truth, :class:`Trajectory` or TUM file path.
-        estimate: estimated trajectory, same types.
-        align: ``"se3"`` (default, rigid), ``"sim3"`` (with scale) or ``"none"``.
-        max_difference: association tolerance, seconds. offset: added to the estimate's
-            stamps, seconds.
-
-    Returns:
-        :class:`TrajectoryError`; ``stats`` in metres.
-
-    Example:
-        >>> T = Trajectory(np.arange(4.0), np.tile(np.eye(4), (4, 1, 1)))
-        >>> ate(T, T, align="none").stats.rmse
-        0.0
-    """
-    _check_align(align)
-    ref, est = associate_trajectories(reference, estimate, max_difference, offset)
-    P, R, t, s = _aligned(ref, est, align)
-    e = np.linalg.norm(P[:, :3, 3] - ref.poses[:, :3, 3], axis=1)
-    return TrajectoryError(ErrorStats.from_errors(e), e, est.timestamps.copy(), R, t, s)
+def _check_relation(pose_relation):
+    if pose_relation not in POSE_RELATIONS:
+        raise ValueError(f"pose_relation: expected one of {POSE_RELATIONS}, got "
+                         f"{pose_relation!r}")
 
 
 def _relative(A, B):
@@ -214,36 +236,237 @@ def _relative(A, B):
     return out
 
 
-def rpe(reference, estimate, delta: int = 1, align: str = "none", all_pairs: bool = False,
-        max_difference: float = TRAJ_MAX_DIFFERENCE, offset: float = 0.0) -> TrajectoryError:
-    """Relative pose error, translation part (evo ``evo_rpe ... --delta N --delta_unit f``).
+def rotation_angle(R) -> np.ndarray:
+    """Rotation angles (radians, in [0, π]) of rotation matrices (..., 3, 3).
+
+    ``atan2(|vee(R - Rᵀ)| / 2, (tr R - 1) / 2)``: accurate near 0 and near π alike
+    (``arccos`` of the trace alone loses half the digits of small angles).
+    """
+    R = np.asarray(R, dtype=np.float64)
+    s = 0.5 * np.sqrt((R[..., 2, 1] - R[..., 1, 2]) ** 2 + (R[..., 0, 2] - R[..., 2, 0]) ** 2
+                      + (R[..., 1, 0] - R[..., 0, 1]) ** 2)
+    c = 0.5 * (R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2] - 1.0)
+    return np.arctan2(s, c)
+
+
+def _measure(E, pose_relation: str) -> np.ndarray:
+    """The pose relation of error poses E (M, 4, 4)."""
+    if pose_relation == "trans_part":
+        return np.linalg.norm(E[:, :3, 3], axis=1)
+    if pose_relation == "rot_part":
+        return np.linalg.norm(E[:, :3, :3] - np.eye(3), axis=(1, 2))
+    if pose_relation == "full":
+        return np.linalg.norm(E - np.eye(4), axis=(1, 2))
+    angle = rotation_angle(E[:, :3, :3])
+    return np.rad2deg(angle) if pose_relation == "angle_deg" else angle
+
+
+def ate(reference, estimate, align: str = "se3", max_difference: float = TRAJ_MAX_DIFFERENCE,
+        offset: float = 0.0, *, pose_relation: str = "trans_part",
+        file_format: str = "auto") -> TrajectoryError:
+    """Absolute trajectory error (evo ``evo_ape ... [-a | -as] [--pose_relation R]``).
 
     Args:
-        reference, estimate: :class:`Trajectory` or TUM file paths.
-        delta: frame offset Δ >= 1, counted in associated poses.
-        align: as in :func:`ate` (``"se3"`` cannot change RPE; ``"sim3"`` rescales it).
-        all_pairs: every ``(i, i+Δ)`` instead of the non-overlapping ``(kΔ, (k+1)Δ)``.
-        max_difference, offset: association, seconds.
+        reference: ground truth, :class:`Trajectory` or trajectory file path.
+        estimate: estimated trajectory, same types.
+        align: ``"se3"`` (default, rigid), ``"sim3"`` (with scale) or ``"none"``.
+        max_difference: association tolerance, seconds. offset: added to the estimate's
+            stamps, seconds.
+        pose_relation: ``"trans_part"`` (default, metres), ``"rot_part"``, ``"full"``,
+            ``"angle_deg"`` or ``"angle_rad"`` (module docstring).
+        file_format: of files given by path: ``"auto"``, ``"tum"``, ``"kitti"``, ``"euroc"``.
 
     Returns:
-        :class:`TrajectoryError` with one error per pose pair, metres.
+        :class:`TrajectoryError`; ``stats`` in ``unit``.
+
+    Example:
+        >>> T = Trajectory(np.arange(4.0), np.tile(np.eye(4), (4, 1, 1)))
+        >>> ate(T, T, align="none").stats.rmse
+        0.0
     """
     _check_align(align)
-    if isinstance(delta, bool) or not isinstance(delta, (int, np.integer)) or delta < 1:
-        raise ValueError(f"delta: expected an int >= 1 (frames), got {delta!r}")
-    ref, est = associate_trajectories(reference, estimate, max_difference, offset)
+    _check_relation(pose_relation)
+    ref, est = associate_trajectories(reference, estimate, max_difference, offset, file_format)
+    P, R, t, s = _aligned(ref, est, align)
+    if pose_relation == "trans_part":
+        e = np.linalg.norm(P[:, :3, 3] - ref.poses[:, :3, 3], axis=1)
+    else:
+        e = _measure(_relative(P, ref.poses), pose_relation)
+    return TrajectoryError(ErrorStats.from_errors(e), e, est.timestamps.copy(), R, t, s,
+                           UNITS[pose_relation], pose_relation, ref,
+                           Trajectory(est.timestamps, P))
+
+
+# ------------------------------------------------------------------- RPE pose pairs
+
+
+def _consecutive(steps: np.ndarray, delta: float) -> np.ndarray:
+    """Pairs (start, end) of consecutive stretches whose summed steps first reach delta.
+
+    steps[k] is the amount between poses k and k+1; the sum restarts at 0 after each pair
+    (summed in order, one float at a time, as evo does, so ties resolve alike)."""
+    ends, acc = [], 0.0
+    for k, v in enumerate(steps.tolist(), 1):
+        acc += v
+        if acc >= delta:
+            ends.append(k)
+            acc = 0.0
+    idx = np.array([0] + ends, dtype=np.int64)
+    return np.stack([idx[:-1], idx[1:]], axis=1)
+
+
+def _nearest_path_pairs(positions: np.ndarray, delta: float, tol: float) -> np.ndarray:
+    """For every i the first j > i minimising |(d_j - d_i) - delta| (d: path length from
+    the start), kept if that is <= tol. d is non-decreasing, so a vectorised binary
+    search finds it in O(N log N) with evo's arithmetic."""
+    n = len(positions)
+    d = np.concatenate(([0.0], np.cumsum(np.linalg.norm(positions[:-1] - positions[1:],
+                                                        axis=1))))
+    i = np.arange(n - 1)
+
+    def first_at_least(target_of_i):
+        # first j in (i, n) with (d_j - d_i) - delta >= target, else n
+        lo, hi = i + 1, np.full(n - 1, n)
+        while np.any(lo < hi):
+            mid = (lo + hi) // 2
+            go = lo < hi
+            val = (d[np.minimum(mid, n - 1)] - d[i]) - delta
+            right = go & (val < target_of_i)
+            lo = np.where(right, mid + 1, lo)
+            hi = np.where(go & ~right, mid, hi)
+        return lo
+
+    a = first_at_least(np.zeros(n - 1))  # first j with g >= 0
+    cand_hi = np.minimum(a, n - 1)
+    g_hi = np.where(a < n, np.abs((d[cand_hi] - d[i]) - delta), np.inf)
+    has_lo = a - 1 > i
+    b = np.maximum(a - 1, i + 1)
+    g_b = (d[b] - d[i]) - delta
+    first_lo = np.where(has_lo, first_at_least(g_b), b)  # first j with g == g(a-1)
+    g_lo = np.where(has_lo, np.abs(g_b), np.inf)
+    j = np.where(g_lo <= g_hi, first_lo, cand_hi)
+    g = np.minimum(g_lo, g_hi)
+    keep = g <= tol
+    return np.stack([i[keep], j[keep]], axis=1)
+
+
+def _angle_pairs(R: np.ndarray, delta: float, tol: float) -> np.ndarray:
+    """Every (i, j > i) whose direct rotation angle is within [delta - tol, delta + tol];
+    O(N²) time in blocks of rows (bounded memory), i-major like evo."""
+    n = len(R)
+    flat = R.reshape(n, 9)
+    rows = max(1, _BLOCK // max(n, 1))
+    out = []
+    for i0 in range(0, n - 1, rows):
+        i1 = min(n - 1, i0 + rows)
+        tr = flat[i0:i1] @ flat.T  # tr(R_iᵀ R_j)
+        ang = np.arccos(np.clip(0.5 * (tr - 1.0), -1.0, 1.0))
+        ok = (ang >= delta - tol) & (ang <= delta + tol)
+        ok &= np.arange(n)[None, :] > np.arange(i0, i1)[:, None]
+        ii, jj = np.nonzero(ok)
+        out.append(np.stack([ii + i0, jj], axis=1))
+    return np.concatenate(out) if out else np.zeros((0, 2), np.int64)
+
+
+def _check_delta(delta, delta_unit):
+    if delta_unit not in DELTA_UNITS:
+        raise ValueError(f"delta_unit: expected one of {DELTA_UNITS} (frames, metres, degrees, "
+                         f"radians), got {delta_unit!r}")
+    if delta_unit == "f":
+        if isinstance(delta, bool) or not isinstance(delta, (int, np.integer)) or delta < 1:
+            raise ValueError(f"delta: expected an int >= 1 (frames), got {delta!r}")
+        return int(delta)
+    bad = isinstance(delta, bool) or not isinstance(delta, (int, float, np.integer,
+                                                            np.floating))
+    if bad or not math.isfinite(delta) or delta <= 0:
+        raise ValueError(f"delta: expected a number > 0 ({delta_unit}), got {delta!r}")
+    top = {"d": 180.0, "r": math.pi}.get(delta_unit)
+    if top is not None and delta > top:
+        raise ValueError(f"delta: a rotation angle is at most {top:g} ({delta_unit}), got "
+                         f"{delta!r}")
+    return float(delta)
+
+
+def rpe_pairs(poses, delta=1, delta_unit: str = "f", all_pairs: bool = False,
+              delta_tol: float = DELTA_TOL) -> np.ndarray:
+    """Pose pairs (i, j) of an RPE, picked on ``poses`` (evo's ``id_pairs_from_delta``).
+
+    Args:
+        poses: (N, 4, 4) rigid transforms (the estimate, as evo, or the reference).
+        delta: frames (int >= 1), metres (> 0), degrees (0..180] or radians (0..π].
+        delta_unit: ``"f"``, ``"m"``, ``"d"`` or ``"r"``.
+        all_pairs: every pair with the delta (module docstring), not only consecutive ones.
+        delta_tol: relative tolerance of the all-pairs search for metre/angle deltas.
+
+    Returns:
+        (M, 2) int64 indices, possibly M = 0.
+    """
+    P = check_poses(poses, "poses")
+    delta = _check_delta(delta, delta_unit)
+    if not (isinstance(delta_tol, (int, float)) and math.isfinite(delta_tol)
+            and delta_tol >= 0):
+        raise ValueError(f"delta_tol: expected a number >= 0, got {delta_tol!r}")
+    n = len(P)
+    if n < 2:
+        return np.zeros((0, 2), np.int64)
+    if delta_unit == "f":
+        i = np.arange(n - delta) if all_pairs else np.arange(0, n - delta, delta)
+        return np.stack([i, i + delta], axis=1).astype(np.int64)
+    if delta_unit == "m":
+        if all_pairs:
+            return _nearest_path_pairs(P[:, :3, 3], delta, delta * delta_tol)
+        return _consecutive(np.linalg.norm(P[1:, :3, 3] - P[:-1, :3, 3], axis=1), delta)
+    scale = math.pi / 180.0 if delta_unit == "d" else 1.0
+    if all_pairs:
+        return _angle_pairs(P[:, :3, :3], delta * scale, delta * delta_tol * scale)
+    steps = rotation_angle(np.swapaxes(P[:-1, :3, :3], 1, 2) @ P[1:, :3, :3])
+    return _consecutive(steps, delta * scale)
+
+
+def rpe(reference, estimate, delta=1, align: str = "none", all_pairs: bool = False,
+        max_difference: float = TRAJ_MAX_DIFFERENCE, offset: float = 0.0, *,
+        delta_unit: str = "f", pose_relation: str = "trans_part",
+        delta_tol: float = DELTA_TOL, pairs_from_reference: bool = False,
+        file_format: str = "auto") -> TrajectoryError:
+    """Relative pose error (evo ``evo_rpe ... --delta D --delta_unit U --pose_relation R``).
+
+    Args:
+        reference, estimate: :class:`Trajectory` or trajectory file paths.
+        delta: the pair distance: frames (int >= 1, counted in associated poses), metres of
+            path, or degrees / radians of rotation, as ``delta_unit`` says.
+        align: as in :func:`ate` (``"se3"`` cannot change RPE; ``"sim3"`` rescales it).
+        all_pairs: every pair with the delta instead of consecutive ones (module docstring).
+        max_difference, offset: association, seconds.
+        delta_unit: ``"f"`` (default), ``"m"``, ``"d"`` or ``"r"``.
+        pose_relation: as in :func:`ate`.
+        delta_tol: relative tolerance of the all-pairs search for m/d/r deltas (0.1).
+        pairs_from_reference: pick the pairs on the ground truth, not on the (aligned)
+            estimate (evo's ``--pairs_from_reference``; gives other numbers).
+        file_format: of files given by path (:func:`read_trajectory`).
+
+    Returns:
+        :class:`TrajectoryError` with one error per pose pair; ``pairs`` holds them.
+
+    Raises:
+        ValueError: bad arguments, or a delta that leaves no pose pair.
+    """
+    _check_align(align)
+    _check_relation(pose_relation)
+    delta = _check_delta(delta, delta_unit)
+    ref, est = associate_trajectories(reference, estimate, max_difference, offset, file_format)
     n = len(ref.timestamps)
-    if n <= delta:
+    if delta_unit == "f" and n <= delta:
         raise ValueError(f"delta {delta} needs more than {delta} associated poses, got {n}")
     P, R, t, s = _aligned(ref, est, align)
-    if all_pairs:
-        i = np.arange(n - delta)
-    else:
-        i = np.arange(0, n, delta)
-        i = i[i + delta < n]
-    j = i + delta
-    Q_rel = _relative(ref.poses[i], ref.poses[j])
-    P_rel = _relative(P[i], P[j])
-    E = _relative(Q_rel, P_rel)
-    e = np.linalg.norm(E[:, :3, 3], axis=1)
-    return TrajectoryError(ErrorStats.from_errors(e), e, est.timestamps[i].copy(), R, t, s)
+    pairs = rpe_pairs(ref.poses if pairs_from_reference else P, delta, delta_unit,
+                      all_pairs, delta_tol)
+    if len(pairs) == 0:
+        raise ValueError(f"delta {delta} ({delta_unit}) leaves no pose pair among {n} "
+                         "associated poses: try a smaller delta"
+                         + (" or a larger delta_tol" if all_pairs else ""))
+    i, j = pairs[:, 0], pairs[:, 1]
+    E = _relative(_relative(ref.poses[i], ref.poses[j]), _relative(P[i], P[j]))
+    e = _measure(E, pose_relation)
+    return TrajectoryError(ErrorStats.from_errors(e), e, est.timestamps[i].copy(), R, t, s,
+                           UNITS[pose_relation], pose_relation, ref,
+                           Trajectory(est.timestamps, P), pairs)
