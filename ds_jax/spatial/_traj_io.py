@@ -55,6 +55,8 @@ def _data_lines(path):
                     raise ValueError(f"{path}:{k}: line longer than {MAX_LINE_BYTES} bytes; "
                                      "not a trajectory file")
                 s = raw.decode("utf-8", errors="replace").strip()
+                if k == 1:
+                    s = s.removeprefix("\ufeff").strip()  # a UTF-8 byte-order mark
                 if s and not s.startswith("#"):
                     yield k, s
     except OSError as e:

@@ -160,7 +160,9 @@ def associate_trajectories(reference, estimate, max_difference: float = TRAJ_MAX
     idx_short = np.nonzero(keep)[0]
     idx_long = idx_long[keep]
     if idx_short.size == 0:
-        raise ValueError(f"no matching timestamps between reference and estimate within "
+        names = [str(x) if isinstance(x, (str, os.PathLike)) else w
+                 for x, w in ((reference, "reference"), (estimate, "estimate"))]
+        raise ValueError(f"no matching timestamps between {names[0]} and {names[1]} within "
                          f"{max_difference} s (offset {offset} s)")
     i_ref, i_est = (idx_short, idx_long) if est_longer else (idx_long, idx_short)
     return (Trajectory(ref.timestamps[i_ref], ref.poses[i_ref]),

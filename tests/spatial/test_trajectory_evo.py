@@ -466,6 +466,15 @@ def test_detection_and_pairing_errors(tmp_path):
             detect_trajectory_format(f)
     with pytest.raises(ValueError, match="file_format"):
         read_trajectory(f, "csv")
+    # a byte-order mark (spreadsheet exports) is not part of the first number
+    f.write_bytes(b"\xef\xbb\xbf1e18,0,0,0,1,0,0,0\r\n2e18,1,0,0,1,0,0,0\r\n")
+    tr, fmt = read_trajectory(f)
+    assert fmt == "euroc" and tr.timestamps.tolist() == [1e9, 2e9]
+    # stamps that never meet: the error names both files
+    g = tmp_path / "g.txt"
+    g.write_text("5 0 0 0 0 0 0 1\n6 0 0 0 0 0 0 1\n7 0 0 0 0 0 0 1\n")
+    with pytest.raises(ValueError, match=r"no matching timestamps between .*g.txt and .*x.txt"):
+        ate(g, f)
     k1, k2 = tmp_path / "a.kitti", tmp_path / "b.kitti"
     one = "1 0 0 0 0 1 0 0 0 0 1 0\n"
     k1.write_text(one * 3)
