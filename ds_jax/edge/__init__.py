@@ -21,7 +21,12 @@ onnxruntime: ``edge.SpatialPipeline(intrinsics, "yolov3-tiny.onnx").frame(rgb, d
 (``ds_jax.edge._spatial``; no jax).
 
 Each model ``name.onnx`` gets a manifest ``name.manifest.json`` beside it (see
-:class:`Manifest`).
+:class:`Manifest`). ``edge.to_fp16(src, dst)`` writes a float16 copy of a model (float32
+``x``/``y`` kept; needs ``onnxconverter-common``), its manifest recording the precision.
+
+The robot's command line is ``python -m ds_jax.edge`` (``ds_jax/edge/__main__.py``); the
+edge-only distribution ``ds_jax_edge`` (``packaging/ds_jax_edge``) ships this runtime for
+Python >= 3.8 with numpy and onnxruntime as its only dependencies (docs/edge.md).
 """
 
 from ._runtime import (
@@ -49,6 +54,12 @@ _LAZY = {
     "SUPPORTED_DEFUZZIFIERS": ("._fuzzy_onnx", "SUPPORTED_DEFUZZIFIERS"),
     # DeepSpatial per-frame pipeline, numpy + onnxruntime (no jax; loaded on first use)
     "SpatialPipeline": ("._spatial", "SpatialPipeline"),
+    "run_folder": ("._replay", "run_folder"),
+    "ReplaySummary": ("._replay", "ReplaySummary"),
+    "tum_frames": ("._files", "tum_frames"),
+    "read_png": ("._png", "read_png"),
+    "to_fp16": ("._fp16", "to_fp16"),
+    "FP16_BOUND": ("._fp16", "FP16_BOUND"),
     "spatial_tokens": ("._spatial", "tokens"),
     "SpatialTracker": ("._spatial", "Tracker"),
     "spatial_predict": ("._spatial", "predict"),
@@ -61,7 +72,13 @@ def __getattr__(name):
         import importlib
 
         mod, attr = _LAZY[name]
-        value = getattr(importlib.import_module(mod, __name__), attr)
+        try:
+            value = getattr(importlib.import_module(mod, __name__), attr)
+        except ModuleNotFoundError as e:  # the edge-only install has no exporters
+            raise ImportError(f"ds_jax.edge.{name} needs {e.name!r}, which this install "
+                              "lacks: the exporters need the full ds_jax (pip install "
+                              "ds_jax, with jax and onnx); the edge-only ds_jax_edge has "
+                              "the runtime") from e
         globals()[name] = value
         return value
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
@@ -72,6 +89,7 @@ def __dir__():
 
 
 __all__ = [
+    "FP16_BOUND",
     "MANIFEST_FORMAT",
     "MANIFEST_VERSION",
     "OPSET",
@@ -82,6 +100,7 @@ __all__ = [
     "EdgeModel",
     "IOVariable",
     "Manifest",
+    "ReplaySummary",
     "SpatialPipeline",
     "SpatialTracker",
     "engine_manifest",
@@ -92,7 +111,11 @@ __all__ = [
     "manifest_path",
     "onnx_summary",
     "read_manifest",
+    "read_png",
+    "run_folder",
     "spatial_predict",
     "spatial_tokens",
+    "to_fp16",
+    "tum_frames",
     "write_manifest",
 ]

@@ -46,6 +46,7 @@ PREFERRED_PROVIDERS = ("TensorrtExecutionProvider", "CUDAExecutionProvider",
                        "CPUExecutionProvider")
 """Default provider order: TensorRT, CUDA, CPU (those present in the onnxruntime build)."""
 NAN_POLICIES = ("raise", "propagate")
+PRECISIONS = ("float32", "float16")
 RANGE_POLICIES = ("ignore", "clip", "raise")
 
 
@@ -144,7 +145,9 @@ class Manifest:
         kind: ``"mlp"``, ``"fuzzy"`` or ``"model"``.
         name, description: free text.
         input_name, output_name: the ONNX graph's tensor names.
-        dtype: ``"float32"``.
+        dtype: ``"float32"``, the type of ``x`` and ``y``.
+        precision: ``"float32"`` or ``"float16"``: the arithmetic inside the model
+            (an FP16 model keeps float32 ``x``/``y``; see :func:`ds_jax.edge.to_fp16`).
         opset: the ONNX opset of the model.
         model_file: the model's file name (relative to the manifest).
         model_sha256: hex digest of the model file ("" = not checked).
@@ -163,6 +166,7 @@ class Manifest:
     input_name: str = "x"
     output_name: str = "y"
     dtype: str = "float32"
+    precision: str = "float32"
     opset: int = 17
     model_file: str = ""
     model_sha256: str = ""
@@ -193,7 +197,7 @@ class Manifest:
         return {"format": MANIFEST_FORMAT, "version": MANIFEST_VERSION, "kind": self.kind,
                 "name": self.name, "description": self.description,
                 "input_name": self.input_name, "output_name": self.output_name,
-                "dtype": self.dtype, "opset": int(self.opset), "model_file": self.model_file,
+                "dtype": self.dtype, "precision": self.precision, "opset": int(self.opset), "model_file": self.model_file,
                 "model_sha256": self.model_sha256,
                 "inputs": [v.to_dict() for v in self.inputs],
                 "outputs": [v.to_dict() for v in self.outputs], "probe": probe,
@@ -239,6 +243,10 @@ class Manifest:
             if (any(len(r) != len(inputs) for r in px) or len(py) != len(px)
                     or any(len(r) != len(outputs) for r in py) or len(pa) != len(outputs)):
                 raise ValueError(f"{where}: probe shapes disagree with the inputs/outputs")
+        precision = d.get("precision", "float32")
+        if precision not in PRECISIONS:
+            raise ValueError(f"{where}: precision must be one of {PRECISIONS}, got "
+                             f"{precision!r}")
         extra = d.get("extra") or {}
         if not isinstance(extra, Mapping):
             raise ValueError(f"{where}: extra must be an object")  # noqa: TRY004
@@ -246,7 +254,7 @@ class Manifest:
                    description=str(d.get("description", "")),
                    input_name=str(d.get("input_name", "x")),
                    output_name=str(d.get("output_name", "y")),
-                   dtype=str(d.get("dtype", "float32")), opset=int(d.get("opset", 17)),
+                   dtype=str(d.get("dtype", "float32")), precision=precision, opset=int(d.get("opset", 17)),
                    model_file=str(d.get("model_file", "")),
                    model_sha256=str(d.get("model_sha256", "")), probe_x=px, probe_y=py,
                    probe_atol=pa, ds_jax_version=str(d.get("ds_jax_version", "unknown")),
