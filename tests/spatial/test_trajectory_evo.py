@@ -7,6 +7,8 @@ Oracles:
   zip's ``error_array.npy`` and the statistics are its ``stats.json`` at full precision.
   The EuRoC and KITTI rows ran on files made from those TUM files by :func:`tum_to_euroc`
   and :func:`kitti_pair` below, the same functions the tests call.
+- evo itself where it is installed (not a dependency: it pulls pandas, seaborn, rosbags):
+  random trajectories, 80 RPE and 15 ATE settings, error by error (skipped otherwise).
 - closed forms: ‖R - I‖_F = 2√2 sin(θ/2), straight paths and constant turns whose pose
   pairs are counted by hand, file rows written out by hand.
 """
@@ -513,3 +515,43 @@ def test_readers_fuzzed(tmp_path, lines, junk):
         else:
             tr = tr if isinstance(tr, Trajectory) else tr[0]
             assert np.all(np.isfinite(tr.poses)) and len(tr.timestamps) == len(tr.poses)
+
+
+def test_random_trajectories_against_installed_evo():
+    """Where evo is installed (``pip install evo``; not a dependency), compare with it live on
+    random trajectories, every relation and delta unit, consecutive and all pairs."""
+    pytest.importorskip("evo")
+    from evo.core import metrics, trajectory
+
+    rel = {"trans_part": "translation_part", "rot_part": "rotation_part",
+           "full": "full_transformation", "angle_deg": "rotation_angle_deg",
+           "angle_rad": "rotation_angle_rad"}
+    units = {"f": "frames", "m": "meters", "d": "degrees", "r": "radians"}
+    rng = np.random.default_rng(23)
+    n = 240
+    t = np.cumsum(rng.uniform(0.01, 0.05, n))
+    gt = _poses(np.stack([np.cos(t), np.sin(2 * t), 0.3 * t], 1) + 0.01 * rng.normal(size=(n, 3)),
+                np.stack([0.2 * np.sin(3 * t), 0.8 * t, 0.1 * np.cos(t)], 1))
+    noise = _poses(0.02 * rng.normal(size=(n, 3)), 0.03 * rng.normal(size=(n, 3)))
+    est = gt @ noise
+    G, E = Trajectory(np.arange(n, dtype=float), gt), Trajectory(np.arange(n, dtype=float), est)
+    cases = [(r, u, d, ap, pf) for r in rel for u, d in (("f", 3), ("m", 0.2), ("d", 15.0),
+                                                         ("r", 0.4))
+             for ap in (False, True) for pf in (False, True)]
+    for r, u, d, ap, pf in cases:
+        m = metrics.RPE(getattr(metrics.PoseRelation, rel[r]), d, getattr(metrics.Unit, units[u]),
+                        0.1, ap, pf)
+        m.process_data((trajectory.PosePath3D(poses_se3=list(gt)),
+                        trajectory.PosePath3D(poses_se3=list(est))))
+        ours = rpe(G, E, d, delta_unit=u, pose_relation=r, all_pairs=ap, pairs_from_reference=pf)
+        assert ours.errors.size == m.error.size, (r, u, d, ap, pf)
+        np.testing.assert_allclose(ours.errors, m.error, rtol=1e-9, atol=1e-12)
+    for r, evo_name in rel.items():
+        for align, scale in (("se3", False), ("sim3", True), ("none", None)):
+            e_path = trajectory.PosePath3D(poses_se3=list(est))
+            if scale is not None:
+                e_path.align(trajectory.PosePath3D(poses_se3=list(gt)), correct_scale=scale)
+            m = metrics.APE(getattr(metrics.PoseRelation, evo_name))
+            m.process_data((trajectory.PosePath3D(poses_se3=list(gt)), e_path))
+            ours = ate(G, E, align=align, pose_relation=r)
+            np.testing.assert_allclose(ours.errors, m.error, rtol=1e-9, atol=1e-12)
