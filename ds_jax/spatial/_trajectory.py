@@ -29,8 +29,8 @@ RPE pairs    delta in frames (``"f"``): ``(0, Δ), (Δ, 2Δ), ...`` or every ``(
 statistics   rmse, mean, median, std (population, ddof 0), min, max, in the relation's unit.
 
 Host-side numpy: these are evaluation tools, not traced code. Memory is linear in the
-number of poses (the all-pairs angle search works in blocks; its time is quadratic, as
-evo's).
+number of poses (the all-pairs angle search works in blocks and stops beyond ``MAX_RPE_PAIRS``
+pairs; its time is quadratic, as evo's).
 """
 
 from __future__ import annotations
@@ -50,7 +50,9 @@ DELTA_UNITS = ("f", "m", "d", "r")  # frames, metres, degrees, radians (evo's --
 UNITS = {"trans_part": "m", "rot_part": "", "full": "", "angle_deg": "deg", "angle_rad": "rad"}
 TRAJ_MAX_DIFFERENCE = 0.01  # s, evo's default t_max_diff
 DELTA_TOL = 0.1  # relative, evo's default rel_delta_tol (all-pairs search only)
+MAX_RPE_PAIRS = 20_000_000  # pose pairs of one RPE (32 bytes each kept: 640 MB at most)
 _BLOCK = 1 << 21  # pose pairs per block of the all-pairs angle search (16 MiB of float64)
+_CHUNK = 1 << 18  # pose pairs per chunk of error poses (4 x 32 MiB of 4x4 matrices)
 
 
 class ErrorStats(NamedTuple):
@@ -358,7 +360,7 @@ def _angle_pairs(R: np.ndarray, delta: float, tol: float) -> np.ndarray:
     n = len(R)
     flat = R.reshape(n, 9)
     rows = max(1, _BLOCK // max(n, 1))
-    out = []
+    out, total = [], 0
     for i0 in range(0, n - 1, rows):
         i1 = min(n - 1, i0 + rows)
         tr = flat[i0:i1] @ flat.T  # tr(R_iᵀ R_j)
@@ -367,6 +369,11 @@ def _angle_pairs(R: np.ndarray, delta: float, tol: float) -> np.ndarray:
         ok &= np.arange(n)[None, :] > np.arange(i0, i1)[:, None]
         ii, jj = np.nonzero(ok)
         out.append(np.stack([ii + i0, jj], axis=1))
+        total += len(ii)
+        if total > MAX_RPE_PAIRS:
+            raise ValueError(f"the all-pairs angle search finds more than {MAX_RPE_PAIRS:,} "
+                             f"pose pairs (after {i1} of {n} poses): use a larger delta, a "
+                             "smaller delta_tol or consecutive pairs")
     return np.concatenate(out) if out else np.zeros((0, 2), np.int64)
 
 
@@ -466,9 +473,12 @@ def rpe(reference, estimate, delta=1, align: str = "none", all_pairs: bool = Fal
         raise ValueError(f"delta {delta} ({delta_unit}) leaves no pose pair among {n} "
                          "associated poses: try a smaller delta"
                          + (" or a larger delta_tol" if all_pairs else ""))
-    i, j = pairs[:, 0], pairs[:, 1]
-    E = _relative(_relative(ref.poses[i], ref.poses[j]), _relative(P[i], P[j]))
-    e = _measure(E, pose_relation)
+    i = pairs[:, 0]
+    e = np.empty(len(pairs))
+    for c in range(0, len(pairs), _CHUNK):  # bounded memory for many (all-pairs) pairs
+        a, b = pairs[c:c + _CHUNK, 0], pairs[c:c + _CHUNK, 1]
+        E = _relative(_relative(ref.poses[a], ref.poses[b]), _relative(P[a], P[b]))
+        e[c:c + _CHUNK] = _measure(E, pose_relation)
     return TrajectoryError(ErrorStats.from_errors(e), e, est.timestamps[i].copy(), R, t, s,
                            UNITS[pose_relation], pose_relation, ref,
                            Trajectory(est.timestamps, P), pairs)

@@ -391,6 +391,28 @@ def test_all_pairs_angle_memory_bounded():
     assert len(pairs) > 1000 and peak < 80e6, (len(pairs), peak)
 
 
+def test_pair_cap_and_chunks(monkeypatch):
+    """Many pose pairs: their errors are computed in chunks (same numbers), and an all-pairs
+    search past MAX_RPE_PAIRS stops with an error instead of allocating without bound."""
+    import ds_jax.spatial._trajectory as tj
+
+    n = 40
+    turn = Trajectory(np.arange(n, dtype=float),
+                      _poses(np.outer(np.arange(n), [0.1, 0, 0]),
+                             np.outer(np.deg2rad(2.0) * np.arange(n), [0, 0, 1.0])))
+    bumped = Trajectory(turn.timestamps, turn.poses @ _poses(
+        0.01 * np.sin(np.arange(n))[:, None] * np.ones(3), np.zeros((n, 3))))
+    whole = rpe(turn, bumped, 20.0, delta_unit="d", all_pairs=True, delta_tol=0.85)
+    assert len(whole.pairs) == sum(1 for i in range(n) for j in range(i + 1, n)
+                                   if 3 <= 2 * (j - i) <= 37)  # 20 ± 17 degrees
+    monkeypatch.setattr(tj, "_CHUNK", 7)
+    np.testing.assert_array_equal(rpe(turn, bumped, 20.0, delta_unit="d", all_pairs=True,
+                                      delta_tol=0.85).errors, whole.errors)
+    monkeypatch.setattr(tj, "MAX_RPE_PAIRS", len(whole.pairs) - 1)
+    with pytest.raises(ValueError, match="more than .* pose pairs"):
+        rpe(turn, bumped, 20.0, delta_unit="d", all_pairs=True, delta_tol=0.85)
+
+
 # ---------------------------------------------------------------------------- readers
 
 
