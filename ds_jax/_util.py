@@ -426,15 +426,25 @@ def nonneg_int(text: str) -> int:
     return _int_at_least(text, 0, "an integer >= 0")
 
 
-def positive_float(text: str) -> float:
-    """``argparse`` type: a finite number > 0."""
+def _float_at_least(text: str, strict: bool) -> float:
+    what = "a finite number > 0" if strict else "a finite number >= 0"
     try:
         v = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+    if not (math.isfinite(v) and (v > 0 if strict else v >= 0)):
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}")
     return v
+
+
+def positive_float(text: str) -> float:
+    """``argparse`` type: a finite number > 0."""
+    return _float_at_least(text, True)
+
+
+def nonneg_float(text: str) -> float:
+    """``argparse`` type: a finite number >= 0."""
+    return _float_at_least(text, False)
 
 
 def standalone_main(argv, prog: str, description: str, add_parsers, handle, dest: str) -> int:

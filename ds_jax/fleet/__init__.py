@@ -159,12 +159,16 @@ from ._sim import (
 from ._sweep import AXES, SweepResult, apply_settings, grid_values, plot_heatmaps, sweep
 from ._tune import LossWeights, TuneResult, confirm, flight_loss, tune, tuned_settings
 from ._learn import (
+    FITNESS_V1,
+    UNIVERSE_BOUNDS,
     FitnessTerms,
+    FitnessWeights,
     LearnConfig,
     LearnResult,
     ParamSpace,
     fitness_terms,
     learn,
+    learn_setup,
     load_learned,
     make_space,
     params_to_theta,

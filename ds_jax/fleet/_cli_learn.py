@@ -6,8 +6,9 @@
                        [--mode kinematic|mjx] [--seed S] [--method es|grad]
                        [--strategy snes|open_es|sep_cma_es|cma_es] [--sigma X] [--lr X]
                        [--val-courses V] [--test-courses T] [--fixed-courses]
-                       [--learn-weights] [--base tuned|design] [--horizon S]
+                       [--learn-weights] [--base tuned|design|learned] [--horizon S]
                        [--rays NHxNV] [--points M] [--n-face F] [--chunk K]
+                       [--time-weight X] [--margin-weight X] [--margin-m M]
 
 A run resumes from ``DIR/checkpoint.npz`` when it exists (the same settings; a larger
 ``--generations`` goes on from where it stopped). Bad values exit with status 2 and one
@@ -16,7 +17,7 @@ line on stderr (``ds_jax.cli.main`` turns ``ValueError`` into that line).
 
 from __future__ import annotations
 
-from .._util import nonneg_int, positive_float, positive_int
+from .._util import nonneg_float, nonneg_int, positive_float, positive_int
 
 
 def add_learn_parser(subparsers) -> None:
@@ -64,7 +65,7 @@ def add_learn_parser(subparsers) -> None:
     p.add_argument("--fixed-courses", action="store_true",
                    help="the same training courses every generation (default: fresh ones)")
     p.add_argument("--learn-weights", action="store_true", help="also learn the rule weights")
-    p.add_argument("--base", choices=("tuned", "design"), default="tuned",
+    p.add_argument("--base", choices=("tuned", "design", "learned"), default="tuned",
                    help="starting controllers, θ = 0 (default: %(default)s)")
     p.add_argument("--horizon", type=positive_float, default=None, metavar="S",
                    help="flight duration, s (default: the study batch's tuned horizon, 170 "
@@ -80,7 +81,22 @@ def add_learn_parser(subparsers) -> None:
     p.add_argument("--chunk", type=positive_int, default=None, metavar="K",
                    help="flights per vmapped block inside the one program (bounds memory; "
                         "default: all)")
+    w = _learn_fitness_defaults()
+    p.add_argument("--time-weight", type=nonneg_float, default=w.time, metavar="X",
+                   help="fitness weight of τ, the time to goal over the horizon (default: "
+                        "%(default)s)")
+    p.add_argument("--margin-weight", type=nonneg_float, default=w.margin, metavar="X",
+                   help="fitness weight of the soft count of flights whose max deviation "
+                        "exceeds --margin-m (default: %(default)s)")
+    p.add_argument("--margin-m", type=nonneg_float, default=w.margin_m, metavar="M",
+                   help="deviation threshold of that term, m (default: %(default)s)")
     p.set_defaults(fleet_handler=cmd_learn)
+
+
+def _learn_fitness_defaults():
+    from ._learn import FitnessWeights
+
+    return FitnessWeights()
 
 
 def cmd_learn(args) -> int:
@@ -89,7 +105,7 @@ def cmd_learn(args) -> int:
     jax.config.update("jax_enable_x64", True)
     from . import _learn
 
-    setup = _learn.default_setup(args.mode)
+    setup = _learn.learn_setup(args.mode)
     if args.horizon is not None:
         setup = setup._replace(horizon_s=float(args.horizon))
     if args.rays is not None:
@@ -104,7 +120,8 @@ def cmd_learn(args) -> int:
         population=args.population, courses=args.courses, val_courses=args.val_courses,
         test_courses=args.test_courses, sigma=args.sigma, lr=args.lr,
         resample=not args.fixed_courses, learn_weights=args.learn_weights, seed=args.seed,
-        chunk=args.chunk)
+        chunk=args.chunk, fitness=_learn.FitnessWeights(
+            time=args.time_weight, margin=args.margin_weight, margin_m=args.margin_m))
     try:
         res = _learn.learn(args.out, lc, setup, base=args.base)
     except ImportError as e:  # the optional evosax: one line, exit 2

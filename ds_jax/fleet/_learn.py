@@ -14,13 +14,16 @@ variant (the base, normally ``study.TUNED``) exactly:
   the identity at θ = 0. Vertices of an *input* variable (inputs are clamped to their range:
   lock-range) that lie on or outside the universe's boundary are pinned (not in θ): they
   are the outer edges of the shoulder sets, whose plateau at the universe's edge must stay.
+- *whole output universes* (:data:`UNIVERSE_BOUNDS`: the leader's forward speed): the
+  upper edge ``x = clip(x₀ + (hi - lo)·θ, lo, hi)``, and the range and every vertex of the
+  variable multiplied by ``x / x₀`` after the sort (order kept: ``x > 0``).
 - *rule weights* (only with ``learn_weights``): ``w = clip(w₀ + θ, 0, max(1, w₀))``.
 - *configuration numbers* (:data:`CONFIG_BOUNDS`): ``x = clip(x₀ + (hi - lo)·θ, lo, hi)``,
   the box ``[lo, hi]`` inside what :func:`~ds_jax.fleet.check_config` accepts (widened to
   contain the base value). ``vd_cruiser``, ``vd_safe`` (the formation is the task, not
   the controller), ``delta_roll_deg`` (no effect: the line is roll-invariant) and
   ``switch_width`` (a setting of the smooth surrogate only) are kept; so are variable
-  ranges, term heights and output defaults. The :class:`~ds_jax.fleet.FlightConfig`
+  ranges (but those of :data:`UNIVERSE_BOUNDS`), term heights and output defaults. The :class:`~ds_jax.fleet.FlightConfig`
   (memory, rate limit, hold) is the base's.
 
 :func:`params_to_theta` is the inverse: ``theta_to_params(params_to_theta(p, c)) == (p, c)``
@@ -35,14 +38,18 @@ horizon in s, ``L`` the course's start–goal distance in m)::
       +  200 · min(collisions, 10) / 10         contact events (drone-drone + drone-obstacle)
       +   10 · tanh(e_max / 0.2 m)              e_max: max distance deviation (transitions
                                                 excluded; non-finite counts as inf)
-      +    1 · τ,   τ = t_goal / H              when the goal was reached,
+      +   50 · sigmoid((e_max - 0.18 m) / 0.01 m)   a soft "e_max > 0.18 m"
+      +   40 · τ,   τ = t_goal / H              when the goal was reached,
                     τ = 1 + min(d_end / L, 1)   otherwise (d_end: leader–goal distance at the end)
 
-Lexicographic in effect: one more failed flight (1000) outweighs everything below it
-(at most 200 + 10 + 2), one more collision (20) outweighs the deviation and time terms
-(at most 12); deviation and time are bounded smooth tie-breakers. J ∈ [0, 1212]; a
-controller's fitness is the mean of J over the courses, so ``fitness / 1000`` is about its
-failure rate.
+The weights are :class:`FitnessWeights` (``LearnConfig.fitness``). Success comes first:
+one more failed flight (1000) outweighs everything below it (at most 200 + 10 + 50 + 80);
+then collisions (20 an event), then the two targets the deviation and time terms aim at
+(max deviation ≤ 0.20 m, with a 0.02 m margin for the kinematic → MJX gap; time to goal).
+J ∈ [0, 1340]; a controller's fitness is the mean of J over the courses, so
+``fitness / 1000`` is about its failure rate. The first learned variant was learned with
+:data:`FITNESS_V1` (no margin term, time weight 1: time was only a tie-breaker, and the
+learned fleet flew as slowly as the tuned one).
 
 **The learner** (:func:`learn`): evolution strategies from ``evosax`` (``method="es"``;
 SNES by default, OpenAI-ES, CMA-ES, Sep-CMA-ES) or Adam on θ through the kinematic model with
@@ -159,13 +166,21 @@ CONFIG_BOUNDS = {
 }
 _SORTED_KINDS = ("Triangle", "Trapezoid", "Rectangle")
 
+#: Output universes that are learned as a whole, and the box of their upper edge ``x``
+#: (units of the variable; widened to contain the base): the range and every vertex of the
+#: variable are multiplied by ``x / x₀``. ``leader_position.out0`` is the leader's forward
+#: speed vx, m/s: the design's universe is [0, 1], ``study.TUNED`` shrank it to [0, 0.37],
+#: which caps the leader near 0.3 m/s (a 30 m course then takes over 100 s).
+UNIVERSE_BOUNDS = {"leader_position.out0": (0.2, 1.0)}
+
 
 class ParamSpace(NamedTuple):
     """Static description of the θ ↔ (FleetParams, FleetConfig) map (host numpy arrays;
     built by :func:`make_space`, read by :func:`theta_to_params` / :func:`params_to_theta`).
 
     Shapes: P leaves' total size of the FleetParams; A vertices of sortable terms; Dv
-    learned vertices; Dw learned weights; Dc learned config fields; D = Dv + Dw + Dc.
+    learned vertices; Dw learned weights; Dc learned config fields; Du learned universes
+    (:data:`UNIVERSE_BOUNDS`); D = Dv + Dw + Dc + Du, θ in that order.
     """
 
     base_flat: np.ndarray  # (P,) the base FleetParams, flattened (jax.tree.leaves order)
@@ -181,7 +196,11 @@ class ParamSpace(NamedTuple):
     config_fields: tuple  # (Dc,) learned field names
     config_lo: np.ndarray  # (Dc,)
     config_hi: np.ndarray  # (Dc,)
-    labels: tuple  # (D,) a name per θ entry, e.g. "worker_vx.in0.A2[1]", "cfg.cube_half"
+    universe_pos: tuple = ()  # (Du,) int arrays: flat positions scaled with each universe
+    universe_edge: np.ndarray = np.zeros(0, np.int64)  # (Du,) flat position of the upper edge
+    universe_lo: np.ndarray = np.zeros(0)  # (Du,) box of the upper edge
+    universe_hi: np.ndarray = np.zeros(0)  # (Du,)
+    labels: tuple = ()  # (D,) a name per θ entry, e.g. "worker_vx.in0.A2[1]", "cfg.cube_half"
 
     @property
     def size(self) -> int:
@@ -221,6 +240,7 @@ def make_space(params: FleetParams, cfg: FleetConfig, learn_weights: bool = Fals
     eng = _engines("product")
     vertex_pos, groups, learned, scale, labels = [], {}, [], [], []
     weight_pos, weight_max = [], []
+    uni = {}  # "engine.outK" -> (positions, edge position, lo, hi)
     for field in ENGINES:
         s = eng[field].structure
         ep, pp = getattr(params, field), getattr(pos_tree, field)
@@ -230,6 +250,19 @@ def make_space(params: FleetParams, cfg: FleetConfig, learn_weights: bool = Fals
                 lo, hi = (float(x) for x in np.asarray(pv.range, np.float64))
                 width = hi - lo if hi > lo else 1.0
                 pin = side == "in" and var.lock_range
+                uname = f"{field}.{side}{i}"
+                if uname in UNIVERSE_BOUNDS:
+                    ulo, uhi = UNIVERSE_BOUNDS[uname]
+                    if not hi > 0:
+                        raise ValueError(f"params.{field}: the universe of {var.name!r} is "
+                                         f"learned by scaling; its upper edge must be > 0, "
+                                         f"got {hi}")
+                    upos = list(np.asarray(ppv.range).ravel())
+                    for t, ppt in zip(var.terms, ppv.terms):
+                        k = 2 if t.kind == "Rectangle" else 3 if t.kind == "Triangle" else 4
+                        upos += list(np.asarray(ppt)[:k])
+                    uni[uname] = (np.asarray(upos, np.int64), int(np.asarray(ppv.range)[1]),
+                                  min(ulo, hi), max(uhi, hi))
                 for t, pt, ppt in zip(var.terms, pv.terms, ppv.terms):
                     if t.kind not in _SORTED_KINDS:
                         raise ValueError(f"params.{field}: term {t.name!r} of {var.name!r} is "
@@ -265,6 +298,10 @@ def make_space(params: FleetParams, cfg: FleetConfig, learn_weights: bool = Fals
         lo_c.append(min(lo, x))
         hi_c.append(max(hi, x))
         labels.append(f"cfg.{name}")
+    for uname in UNIVERSE_BOUNDS:
+        if uname not in uni:
+            raise ValueError(f"UNIVERSE_BOUNDS: no variable {uname!r} in the engines")
+        labels.append(f"universe.{uname}")
     return ParamSpace(
         base_flat=base_flat, leaf_shapes=shapes, treedef=treedef,
         vertex_pos=np.asarray(vertex_pos, np.int64),
@@ -273,10 +310,16 @@ def make_space(params: FleetParams, cfg: FleetConfig, learn_weights: bool = Fals
         weight_pos=np.asarray(weight_pos, np.int64),
         weight_max=np.asarray(weight_max, np.float64), config_base=cbase,
         config_fields=tuple(CONFIG_BOUNDS), config_lo=np.asarray(lo_c),
-        config_hi=np.asarray(hi_c), labels=tuple(labels))
+        config_hi=np.asarray(hi_c),
+        universe_pos=tuple(uni[u][0] for u in UNIVERSE_BOUNDS),
+        universe_edge=np.asarray([uni[u][1] for u in UNIVERSE_BOUNDS], np.int64),
+        universe_lo=np.asarray([uni[u][2] for u in UNIVERSE_BOUNDS], np.float64),
+        universe_hi=np.asarray([uni[u][3] for u in UNIVERSE_BOUNDS], np.float64),
+        labels=tuple(labels))
 
 
 def _segments(space: ParamSpace):
+    """(Dv, Dw, Dc); the Du universe entries are θ's last ``len(space.universe_pos)``."""
     dv, dw = len(space.learned), len(space.weight_pos)
     return dv, dw, len(space.config_fields)
 
@@ -307,10 +350,15 @@ def theta_to_params(space: ParamSpace, theta) -> tuple[FleetParams, FleetConfig]
         w0 = flat[space.weight_pos]
         w = jnp.clip(w0 + theta[dv:dv + dw], 0.0, jnp.asarray(space.weight_max, dt))
         flat = flat.at[space.weight_pos].set(w)
+    for u, pos in enumerate(space.universe_pos):  # scale a whole universe (after the sort)
+        x0 = float(space.base_flat[space.universe_edge[u]])
+        lo, hi = float(space.universe_lo[u]), float(space.universe_hi[u])
+        x = jnp.clip(x0 + (hi - lo) * theta[dv + dw + dc + u], lo, hi)
+        flat = flat.at[pos].set(flat[pos] * (x / x0))
     offs = np.cumsum([0] + [int(np.prod(s)) for s in space.leaf_shapes])
     leaves = [flat[offs[i]:offs[i + 1]].reshape(s) for i, s in enumerate(space.leaf_shapes)]
     params = jax.tree.unflatten(space.treedef, leaves)
-    tc = theta[dv + dw:]
+    tc = theta[dv + dw:dv + dw + dc]
     lo, hi = jnp.asarray(space.config_lo, dt), jnp.asarray(space.config_hi, dt)
     base = jnp.asarray([float(getattr(space.config_base, f)) for f in space.config_fields], dt)
     vals = jnp.clip(base + (hi - lo) * tc, lo, hi)
@@ -335,6 +383,16 @@ def params_to_theta(space: ParamSpace, params: FleetParams, cfg: FleetConfig) ->
         raise ValueError(f"params: expected {space.base_flat.size} numbers, got {flat.size}")
     dv, dw, dc = _segments(space)
     theta = np.zeros(space.size)
+    flat = flat.copy()
+    for u, pos in enumerate(space.universe_pos):  # undo the universe scales first
+        x0, x = float(space.base_flat[space.universe_edge[u]]), float(flat[space.universe_edge[u]])
+        lo, hi = space.universe_lo[u], space.universe_hi[u]
+        if not lo <= x <= hi:
+            raise ValueError(f"params: the upper edge of {space.labels[dv + dw + dc + u]} is "
+                             f"{x}, outside the space's box [{lo}, {hi}]")
+        theta[dv + dw + dc + u] = (x - x0) / (hi - lo)
+        flat[pos] = flat[pos] * (x0 / x)
+        flat[space.universe_edge[u]] = x0  # exact, whatever the rounding
     is_learned = np.zeros(len(space.vertex_pos), bool)
     is_learned[space.learned] = True
     slot = -np.ones(len(space.vertex_pos), np.int64)
@@ -389,6 +447,7 @@ def space_digest(space: ParamSpace) -> str:
     h = hashlib.sha256()
     for a in (space.base_flat, space.vertex_pos, space.learned, space.scale, space.weight_pos,
               space.weight_max, space.config_lo, space.config_hi, *space.groups,
+              *space.universe_pos, space.universe_edge, space.universe_lo, space.universe_hi,
               *(np.asarray(v) for v in space.config_base)):
         a = np.ascontiguousarray(a)
         h.update(f"{a.dtype.str}{a.shape}".encode())
@@ -399,9 +458,37 @@ def space_digest(space: ParamSpace) -> str:
 
 # --------------------------------------------------------------------------- fitness
 
-#: Weights of the fitness (module docstring).
-W_FAIL, W_COLLISION, COLLISION_CAP, W_DEVIATION, DEVIATION_SCALE_M, W_TIME = (
-    1000.0, 200.0, 10, 10.0, 0.2, 1.0)
+class FitnessWeights(NamedTuple):
+    """Weights of the fitness J of one flight (module docstring; Python floats).
+
+    Attributes:
+        fail: per failed flight (not S). 1000.
+        collision: at ``COLLISION_CAP`` (10) contact events or more; linear below. 200.
+        deviation: ``· tanh(e_max / 0.2 m)``. 10.
+        margin: ``· sigmoid((e_max - margin_m) / 0.01 m)``, a soft count of the flights
+            whose max deviation exceeds ``margin_m``. 50.
+        margin_m: that threshold, m. 0.18 (the 0.20 m target with a margin for the
+            kinematic -> MJX deviation gap).
+        time: ``· τ`` (time to goal over the horizon). 40.
+    """
+
+    fail: float = 1000.0
+    collision: float = 200.0
+    deviation: float = 10.0
+    margin: float = 50.0
+    margin_m: float = 0.18
+    time: float = 40.0
+
+    @property
+    def bound(self) -> float:
+        """The largest J (τ ≤ 2)."""
+        return self.fail + self.collision + self.deviation + self.margin + 2 * self.time
+
+
+#: The weights of generation 1 (sims/runs/fleet_learn_kinematic_h200): no margin term,
+#: time weight 1 — the learned controllers were as slow as the tuned ones.
+FITNESS_V1 = FitnessWeights(margin=0.0, time=1.0)
+COLLISION_CAP, DEVIATION_SCALE_M, MARGIN_SCALE_M = 10, 0.2, 0.01
 
 
 class FitnessTerms(NamedTuple):
@@ -409,33 +496,40 @@ class FitnessTerms(NamedTuple):
 
     total: jax.Array  # () J
     success: jax.Array  # () bool, S
-    collision: jax.Array  # () 200·min(collisions, 10)/10
-    deviation: jax.Array  # () 10·tanh(e_max / 0.2)
+    collision: jax.Array  # () w_c·min(collisions, 10)/10
+    deviation: jax.Array  # () w_d·tanh(e_max / 0.2) + w_m·sigmoid((e_max - e*) / 0.01)
     time: jax.Array  # () τ
 
 
-def fitness_terms(metrics, course, horizon_s) -> FitnessTerms:
+def fitness_terms(metrics, course, horizon_s, weights: FitnessWeights | None = None
+                  ) -> FitnessTerms:
     """Fitness of one flight from its :class:`~ds_jax.fleet.FlightMetrics`.
 
     Args:
         metrics: FlightMetrics of ONE flight.
         course: its :class:`~ds_jax.fleet.Course` (for the start-goal distance L, m).
         horizon_s: the flight's horizon H, s (``FlightSetup.horizon_s``).
+        weights: :class:`FitnessWeights` (None: the defaults).
 
     Returns:
-        :class:`FitnessTerms`; ``total`` = J of the module docstring, in [0, 1212].
+        :class:`FitnessTerms`; ``total`` = J of the module docstring, in
+        ``[0, weights.bound]``.
 
     Example:
         A flight that reached the goal at 60 s of a 120 s horizon, no collision, max
-        deviation 0.2 m: J = 10·tanh(1) + 0.5 = 8.116.
+        deviation 0.2 m: J = 10·tanh(1) + 50·sigmoid(2) + 40·0.5 = 71.64.
     """
+    w = FitnessWeights() if weights is None else weights
     dt = float_dtype()
     n = jnp.asarray(metrics.collisions)
     success = metrics.reached_goal & (n == 0) & ~metrics.diverged
     e = jnp.asarray(metrics.max_distance_deviation_m, dt)
     e = jnp.where(jnp.isfinite(e), e, jnp.inf)
-    dev = W_DEVIATION * jnp.tanh(e / DEVIATION_SCALE_M)
-    col = W_COLLISION * jnp.minimum(n, COLLISION_CAP).astype(dt) / COLLISION_CAP
+    dev = w.deviation * jnp.tanh(e / DEVIATION_SCALE_M)
+    if w.margin:
+        dev = dev + w.margin * jax.nn.sigmoid((jnp.minimum(e, 1e3) - w.margin_m)
+                                              / MARGIN_SCALE_M)
+    col = w.collision * jnp.minimum(n, COLLISION_CAP).astype(dt) / COLLISION_CAP
     d = jnp.asarray(course.goal - course.start, dt)
     length = jnp.maximum(jnp.sqrt(jnp.sum(d * d)), 1e-9)
     dend = jnp.asarray(metrics.final_goal_distance_m, dt)
@@ -444,7 +538,7 @@ def fitness_terms(metrics, course, horizon_s) -> FitnessTerms:
     reached = metrics.reached_goal & jnp.isfinite(t_goal)
     tau = jnp.where(reached, jnp.clip(jnp.where(reached, t_goal, 0.0) / horizon_s, 0.0, 1.0),
                     1.0 + jnp.minimum(dend / length, 1.0))
-    total = W_FAIL * (1.0 - success.astype(dt)) + col + dev + W_TIME * tau
+    total = w.fail * (1.0 - success.astype(dt)) + col + dev + w.time * tau
     return FitnessTerms(total, success, col, dev, tau)
 
 
@@ -471,7 +565,8 @@ def course_and_key(seed, capacity: int):
     return random_course(k, capacity), jax.random.fold_in(k, 1)
 
 
-def make_evaluator(fly, space: ParamSpace, fcfg, chunk: int | None = None):
+def make_evaluator(fly, space: ParamSpace, fcfg, chunk: int | None = None,
+                   weights: FitnessWeights | None = None):
     """``evaluate(thetas (R, D), seeds (R,) int32) -> RowResult (R,)``: row r flies course
     ``seeds[r]`` (its key :func:`course_and_key`) with the controllers
     ``theta_to_params(thetas[r])`` — ONE jitted program (a vmap over rows; with ``chunk``,
@@ -482,6 +577,7 @@ def make_evaluator(fly, space: ParamSpace, fcfg, chunk: int | None = None):
         space: from :func:`make_space`.
         fcfg: the :class:`~ds_jax.fleet.FlightConfig` of every flight.
         chunk: rows per vmapped block (None: all rows at once).
+        weights: :class:`FitnessWeights` (None: the defaults).
     """
     horizon = float(fly.setup.n_logs * fly.setup.log_every_s)
     cap = fly.setup.capacity
@@ -491,7 +587,7 @@ def make_evaluator(fly, space: ParamSpace, fcfg, chunk: int | None = None):
         params, cfg = theta_to_params(space, theta)
         course, key = course_and_key(seed, cap)
         m = fly.core(key, params, cfg, course, fcfg, low).metrics
-        ft = fitness_terms(m, course, horizon)
+        ft = fitness_terms(m, course, horizon, weights)
         return RowResult(ft.total, ft.success, m.collisions, m.max_distance_deviation_m,
                          m.reached_goal, m.time_to_goal_s, m.diverged)
 
@@ -503,7 +599,8 @@ def make_evaluator(fly, space: ParamSpace, fcfg, chunk: int | None = None):
     return jax.jit(evaluate)
 
 
-def compiled_evaluator(setup, space: ParamSpace, fcfg, rows: int, chunk: int | None = None):
+def compiled_evaluator(setup, space: ParamSpace, fcfg, rows: int, chunk: int | None = None,
+                       weights: FitnessWeights | None = None):
     """:func:`make_evaluator` for ``rows`` rows, compiled ahead of time and memoised (on the
     setup, the space's digest, ``fcfg``, ``rows``, ``chunk`` and the x64 flag): ``(evaluate,
     compile seconds)``. The setup is flown with the hard switch and without position log,
@@ -514,9 +611,10 @@ def compiled_evaluator(setup, space: ParamSpace, fcfg, rows: int, chunk: int | N
     x64 = bool(jax.config.jax_enable_x64)
     dtype = jnp.float64 if x64 else jnp.float32
     fkey = json.dumps({k: float(v) for k, v in fcfg._asdict().items()}, sort_keys=True)
-    key = ("eval", setup, space_digest(space), fkey, int(rows), chunk, x64)
+    weights = FitnessWeights() if weights is None else weights
+    key = ("eval", setup, space_digest(space), fkey, int(rows), chunk, x64, weights)
     return _cached(key, lambda: _compile(
-        make_evaluator(cached_flight(setup), space, fcfg, chunk),
+        make_evaluator(cached_flight(setup), space, fcfg, chunk, weights),
         jnp.zeros((rows, space.size), dtype), jnp.zeros((rows,), jnp.int32)))
 
 
@@ -549,6 +647,7 @@ class LearnConfig(NamedTuple):
         seed: RNG seed of the learner (ES samples); courses come from the splits.
         chunk: flight rows per vmapped block inside the one program (None: all).
         start_jitter: start-position jitter of every flight, m (the study's 0.1).
+        fitness: :class:`FitnessWeights` of J.
     """
 
     method: str = "es"
@@ -565,6 +664,7 @@ class LearnConfig(NamedTuple):
     seed: int = 0
     chunk: int | None = None
     start_jitter: float = 0.1
+    fitness: FitnessWeights = FitnessWeights()
 
 
 def check_learn_config(lc) -> LearnConfig:
@@ -602,6 +702,13 @@ def check_learn_config(lc) -> LearnConfig:
             math.isfinite(lc.start_jitter) and lc.start_jitter >= 0):
         raise ValueError(f"config.start_jitter: expected a finite number >= 0 (m), got "
                          f"{lc.start_jitter!r}")
+    if not isinstance(lc.fitness, FitnessWeights):
+        raise TypeError(f"config.fitness: expected a FitnessWeights, got "
+                        f"{type(lc.fitness).__name__}")
+    for name, v in lc.fitness._asdict().items():
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or not (
+                math.isfinite(v) and v >= 0):
+            raise ValueError(f"config.fitness.{name}: expected a finite number >= 0, got {v!r}")
     if not is_int(lc.seed):
         raise ValueError(f"config.seed: expected an int, got {lc.seed!r}")
     if lc.chunk is not None and (not is_int(lc.chunk) or lc.chunk < 1):
@@ -609,7 +716,7 @@ def check_learn_config(lc) -> LearnConfig:
     return lc
 
 
-def default_setup(mode: str = "kinematic"):
+def learn_setup(mode: str = "kinematic"):
     """The flight setup of learning: the fleet study's batch setups with the tuned horizon
     (``kinematic``: the quick CPU batch, 44 × 36 sensor, 16 points, 24 Pv vectors, 170 s;
     ``mjx``: the GPU batch, full SR4000, 384 Pv vectors, 180 s); no position log."""
@@ -621,16 +728,18 @@ def default_setup(mode: str = "kinematic"):
 
 
 def base_settings(base="tuned"):
-    """``(params, cfg, fcfg)`` of the starting point: ``"tuned"``, ``"design"`` or a tuple."""
+    """``(params, cfg, fcfg)`` of the starting point: a variant name (``"tuned"``,
+    ``"design"``, ``"learned"``: ``study.flight_settings``) or a tuple."""
     from . import study
 
     if isinstance(base, str):
-        if base not in ("tuned", "design"):
-            raise ValueError(f"base: expected 'tuned', 'design' or a (params, cfg, fcfg) "
-                             f"tuple, got {base!r}")
+        if base not in study.VARIANTS:
+            raise ValueError(f"base: expected one of {study.VARIANTS} or a (params, cfg, "
+                             f"fcfg) tuple, got {base!r}")
         return study.flight_settings(base)
     if not (isinstance(base, tuple) and len(base) == 3):
-        raise ValueError("base: expected 'tuned', 'design' or a (params, cfg, fcfg) tuple")
+        raise ValueError(f"base: expected one of {study.VARIANTS} or a (params, cfg, fcfg) "
+                         f"tuple")
     return base
 
 
@@ -715,6 +824,7 @@ def _settings_doc(lc: LearnConfig, setup, space: ParamSpace, fcfg) -> dict:
 
     d = lc._asdict()
     d.pop("generations")
+    d["fitness"] = lc.fitness._asdict()
     return {"learn": d, "setup": study._setup_dict(setup), "space": space_digest(space),
             "dims": space.size, "fcfg": {k: float(v) for k, v in fcfg._asdict().items()},
             "x64": bool(jax.config.jax_enable_x64), "format": 1}
@@ -746,7 +856,7 @@ def learn(out, config: LearnConfig = LearnConfig(), setup=None, base="tuned",
             ``config.json`` (FleetConfig, FlightConfig, θ).
         config: :class:`LearnConfig`.
         setup: :class:`~ds_jax.fleet.FlightSetup` of the flights (None:
-            :func:`default_setup` for kinematic mode); its switch, position log and remat
+            :func:`learn_setup` for kinematic mode); its switch, position log and remat
             are set by the learner. ``method="grad"`` needs ``mode="kinematic"``.
         base: the starting controllers, ``"tuned"`` (default), ``"design"`` or a
             ``(params, cfg, fcfg)`` tuple; ``θ = 0`` is the base.
@@ -781,7 +891,7 @@ def learn(out, config: LearnConfig = LearnConfig(), setup=None, base="tuned",
     )
 
     lc = check_learn_config(config)
-    setup = default_setup("kinematic") if setup is None else check_setup(setup)
+    setup = learn_setup("kinematic") if setup is None else check_setup(setup)
     if lc.method == "grad" and setup.mode != "kinematic":
         raise ValueError(f"setup.mode: the gradient path needs the kinematic mode "
                          f"(differentiable), got {setup.mode!r}")
@@ -810,7 +920,7 @@ def learn(out, config: LearnConfig = LearnConfig(), setup=None, base="tuned",
         d, c, v, es_path = space.size, lc.courses, lc.val_courses, lc.method == "es"
         pc = lc.population * c if es_path else 0
         rows = pc + c + v
-        ev, compile_s = compiled_evaluator(setup, space, fcfg, rows, lc.chunk)
+        ev, compile_s = compiled_evaluator(setup, space, fcfg, rows, lc.chunk, lc.fitness)
         pkey = (setup, settings["space"], json.dumps(settings["fcfg"], sort_keys=True), lc.chunk,
                 bool(jax.config.jax_enable_x64))
         key0 = jax.random.key(lc.seed)
@@ -1202,8 +1312,9 @@ def plot_learning_curve(history, path, title: str = ""):
     return path
 
 
-__all__ = ["CONFIG_BOUNDS", "FitnessTerms", "LearnConfig", "LearnResult", "METHODS",
+__all__ = ["CONFIG_BOUNDS", "FITNESS_V1", "UNIVERSE_BOUNDS", "FitnessTerms", "FitnessWeights",
+           "LearnConfig", "LearnResult", "METHODS",
            "ParamSpace", "RESERVED_SEEDS", "RowResult", "STRATEGIES", "TEST_SEEDS",
-           "TRAIN_SEEDS", "VAL_SEEDS", "compiled_evaluator", "default_setup", "export",
+           "TRAIN_SEEDS", "VAL_SEEDS", "compiled_evaluator", "learn_setup", "export",
            "fitness_terms", "learn", "load_learned", "make_evaluator", "make_space",
            "params_to_theta", "plot_learning_curve", "split_seeds", "theta_to_params"]

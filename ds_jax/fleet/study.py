@@ -341,14 +341,16 @@ def thesis_flight(folder: pathlib.Path, variant: str) -> dict:
     _, _, fcfg = flight_settings(variant)
     return {"metrics": metrics, "first_call_s": first, "setup": _setup_dict(setup),
             "variant": variant, "settings": TUNED if variant == "tuned" else {},
+            "learned": settings_digest(learned_params()) if variant == "learned" else None,
             "flight_config": {k: float(v) for k, v in fcfg._asdict().items()}}
 
 
-def thesis_starts(n: int = 8, seed: int = 7, jitter: float = 0.1) -> dict:
-    """The Fig.14 course flown with the tuned settings from ``n`` starts, each drone's
-    start coordinates moved by ``jitter · U(-1, 1)`` m (keys ``split(key(seed), n)``),
-    in one vmapped call: one flight's maximum deviation is one sample, this is its
-    distribution."""
+def thesis_starts(n: int = 8, seed: int = 7, jitter: float = 0.1, variant: str = "tuned",
+                  settings=None) -> dict:
+    """The Fig.14 course flown with a variant's settings (or explicit ``settings``, a
+    ``(params, cfg, fcfg)`` triple) from ``n`` starts, each drone's start coordinates
+    moved by ``jitter · U(-1, 1)`` m (keys ``split(key(seed), n)``), in one vmapped call:
+    one flight's maximum deviation is one sample, this is its distribution."""
     import jax
     import jax.numpy as jnp
 
@@ -358,13 +360,13 @@ def thesis_starts(n: int = 8, seed: int = 7, jitter: float = 0.1) -> dict:
     setup = thesis_setup()._replace(log_positions=False)
     course = thesis_course(setup.capacity)
     courses = jax.tree.map(lambda x: jnp.broadcast_to(x, (n, *jnp.shape(x))), course)
-    p, c, f = flight_settings("tuned")
+    p, c, f = flight_settings(variant) if settings is None else settings
     f = f._replace(start_jitter=f.start_jitter * 0 + jitter)
     t0 = time.perf_counter()
     fl = cached_flight(setup).batch(jax.random.split(jax.random.key(seed), n), p, c,
                                     courses, f)
     jax.block_until_ready(fl)
-    return {"records": _records(fl, n), "n": n, "seed": seed,
+    return {"records": _records(fl, n), "n": n, "seed": seed, "variant": variant,
             "jitter_m": jitter, "setup": _setup_dict(setup),
             "wall_s": time.perf_counter() - t0}
 
@@ -377,7 +379,8 @@ def thesis_artefacts(variant: str) -> tuple[str, ...]:
 
 
 def _figures_thesis(folder, variant, log, course, cfg):
-    label = "as designed" if variant == "design" else "tuned (study.TUNED)"
+    label = {"design": "as designed", "tuned": "tuned (study.TUNED)",
+             "learned": "learned (fleet.learned_params)"}[variant]
     plot_paths(log, _course_dict(course), folder / f"fig14_paths_{variant}.png",
                f"MJX, {label}")
     plot_distances(log, folder / f"fig15_distances_{variant}.png", formation_distances(cfg),
@@ -423,9 +426,29 @@ BATCH_FIELDS = ("collisions", "collisions_drone", "collisions_obstacle", "floor_
                 "obstacle_contact_workers")
 
 
+def settings_digest(settings) -> str:
+    """sha256 of a ``(params, cfg, fcfg)`` triple's numbers (float64 bytes, leaf order)."""
+    import hashlib
+
+    import jax
+
+    h = hashlib.sha256()
+    for x in jax.tree.leaves(settings):
+        a = np.ascontiguousarray(np.asarray(x, np.float64))
+        h.update(f"{a.shape}".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
 def batch(folder: pathlib.Path, quick: bool, variant: str = "design", progress=True,
-          n_courses: int | None = None, chunk: int | None = None, seed: int = 2021) -> dict:
-    """B random courses × seeds (one vmapped program per chunk; chunks cached)."""
+          n_courses: int | None = None, chunk: int | None = None, seed: int = 2021,
+          settings=None) -> dict:
+    """B random courses × seeds (one vmapped program per chunk; chunks cached).
+
+    ``settings``: an explicit ``(params, cfg, fcfg)`` (e.g. ``fleet.load_learned(DIR)`` of a
+    learning run) flown instead of the variant's own; ``variant`` then gives the horizon
+    and the cache's name, and the cache is keyed on the settings' numbers as well.
+    """
     import jax
 
     from ._scene import random_course
@@ -437,14 +460,16 @@ def batch(folder: pathlib.Path, quick: bool, variant: str = "design", progress=T
     chunk = chunk or (b if gpu else min(b, 16 if quick else 64))
     check_memory(setup, chunk, courses=b, what=f"batch ({b} courses in chunks of {chunk})")
     fly = cached_flight(setup)
-    p, c, f = flight_settings(variant)
+    p, c, f = flight_settings(variant) if settings is None else settings
     f = f._replace(start_jitter=f.start_jitter * 0 + 0.1)
     keys = jax.random.split(jax.random.key(seed), 2 * b)
     ckeys, fkeys = keys[:b], keys[b:]
     courses = jax.vmap(lambda k: random_course(k, setup.capacity))(ckeys)
     records, wall, first = [], 0.0, None
-    settings = {"setup": _setup_dict(setup), "variant": variant, "seed": seed, "b": b,
-                "chunk": chunk, "version": 2}
+    doc = {"setup": _setup_dict(setup), "variant": variant, "seed": seed, "b": b,
+           "chunk": chunk, "version": 2}
+    if settings is not None:
+        doc["settings"] = settings_digest((p, c, f))
     for lo in range(0, b, chunk):
         hi = min(b, lo + chunk)
 
@@ -457,7 +482,7 @@ def batch(folder: pathlib.Path, quick: bool, variant: str = "design", progress=T
             dt = time.perf_counter() - t0
             return {"records": _records(fl, hi - lo), "wall_s": dt}
 
-        part = _cached(folder, f"batch_{variant}_{lo:05d}", settings, compute)
+        part = _cached(folder, f"batch_{variant}_{lo:05d}", doc, compute)
         records += part["records"]
         wall += part["wall_s"]
         first = part["wall_s"] if first is None else first
@@ -560,8 +585,7 @@ def batch_table(summs: dict) -> list[str]:
     def mean(v):
         return f"{v[0]:.3f}", f"± {v[1]:.3f} (n = {v[2]})"
 
-    names = {"design": "as designed", "tuned": "tuned"}
-    head = " | ".join(f"{names.get(v, v)} | 95 % interval" for v in summs)
+    head = " | ".join(f"{LABELS.get(v, v)} | 95 % interval" for v in summs)
     lines = [f"| quantity | {head} |", "|---|" + "---|---|" * len(summs)]
     for lab, key, fmt in (
             ("success (goal, no collision, no divergence)", "success", rate),
@@ -590,55 +614,158 @@ def batch_table(summs: dict) -> list[str]:
 # ----------------------------------------------------------------------------- study
 
 
+#: Labels of the variants in figures and tables.
+LABELS = {"design": "as designed", "tuned": "tuned", "learned": "learned"}
+
+
+def plot_membership_change(before, after, path, names=("tuned", "learned")):
+    """Every membership function of the eight ch.4 engines before (dashed) and after
+    (solid): one row per engine, one panel per variable (inputs, then outputs).
+
+    Args:
+        before, after: :class:`~ds_jax.fleet.FleetParams` (e.g. of ``tuned`` and
+            ``learned``).
+        path: PNG file to write.
+        names: legend names of ``before`` and ``after``.
+    """
+    import functools
+
+    import jax
+    from matplotlib.lines import Line2D
+
+    from .._util import atomic_savefig
+    from ..fuzzy import membership
+    from ._config import ENGINES, _engines
+
+    @functools.cache
+    def mu_fn(kind):
+        return jax.jit(functools.partial(membership, kind))
+
+    eng = _engines("product")
+    rows = []
+    for field in ENGINES:
+        st = eng[field].structure
+        a, b = getattr(before, field), getattr(after, field)
+        rows.append((field, [(v, "in", pa, pb) for v, pa, pb in zip(st.inputs, a.inputs,
+                                                                    b.inputs)]
+                     + [(v, "out", pa, pb) for v, pa, pb in zip(st.outputs, a.outputs,
+                                                                b.outputs)]))
+    ncol = max(len(r[1]) for r in rows)
+    fig = plt_figure(3.1 * ncol, 2.35 * len(rows) + 0.8)
+    for r, (field, panels) in enumerate(rows):
+        for c, (var, side, pa, pb) in enumerate(panels):
+            ax = fig.add_subplot(len(rows), ncol, r * ncol + c + 1)
+            lo = min(float(np.asarray(pa.range)[0]), float(np.asarray(pb.range)[0]))
+            hi = max(float(np.asarray(pa.range)[1]), float(np.asarray(pb.range)[1]))
+            xs = np.linspace(lo, hi, 301)
+            for k, (t, ta, tb) in enumerate(zip(var.terms, pa.terms, pb.terms)):
+                for tp, ls in ((ta, "--"), (tb, "-")):
+                    ax.plot(xs, np.asarray(mu_fn(t.kind)(np.asarray(tp, float), xs)),
+                            ls=ls, color=f"C{k % 10}", lw=1.2)
+            ax.set_ylim(-0.03, 1.08)
+            ax.set_title(f"{field} {side} {var.name}", fontsize=8)
+            ax.set_xlabel(_unit_label(var), fontsize=7)
+            ax.tick_params(labelsize=6)
+            if c == 0:
+                ax.set_ylabel("μ", fontsize=8)
+    fig.legend([Line2D([], [], ls="--", color="k"), Line2D([], [], ls="-", color="k")],
+               list(names), loc="upper left", fontsize=9)
+    fig.suptitle(f"Membership functions of the eight ch.4 engines: {names[0]} (dashed) and "
+                 f"{names[1]} (solid); colours: terms", fontsize=11)
+    fig.tight_layout(rect=(0, 0, 1, 0.97))
+    return atomic_savefig(fig, pathlib.Path(path), format="png", dpi=80)
+
+
+def plt_figure(width, height):
+    """A matplotlib Figure on an Agg canvas (no pyplot)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width, height))
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _unit_label(var) -> str:
+    from ..fuzzy._plot import unit
+
+    u = unit(var.description)
+    return f"{var.name} [{u}]" if u else var.name
+
+
 def fleet_study(outdir, quick: bool = False, progress: bool = True):
-    """Run every part (cached) and return ``(markdown, rows)``."""
+    """Run every part (cached) and return ``(markdown, rows)``: the thesis course, the
+    jittered starts and the random-course batch for the design, tuned and learned
+    variants side by side, and the membership functions before and after learning."""
     import jax
 
     jax.config.update("jax_enable_x64", True)
     folder = pathlib.Path(outdir) / "fleet"
     folder.mkdir(parents=True, exist_ok=True)
+    learned = learned_params()
     s = {"setup": _setup_dict(thesis_setup()), "version": 3, "tuned": TUNED}
+    sl = dict(s, learned=settings_digest(learned))  # a new shipped variant: fly again
     runs = {}
-    for variant in ("design", "tuned"):
+    for variant in VARIANTS:
         if progress:
             print(f"  fleet: thesis course, MJX, {variant}", flush=True)
-        runs[variant] = _cached(folder, f"thesis_{variant}", s,
+        runs[variant] = _cached(folder, f"thesis_{variant}", sl if variant == "learned" else s,
                                 lambda v=variant: thesis_flight(folder, v),
                                 artefacts=thesis_artefacts(variant))
-    if progress:
-        print("  fleet: thesis course, MJX, tuned, 8 jittered starts", flush=True)
-    starts = _cached(folder, "thesis_starts_tuned", s, thesis_starts)
-    sd = np.array([r["max_distance_deviation_m"] for r in starts["records"]])
-    s_ok = int(np.sum(sd <= THESIS["max_deviation_m"]))
-    s_col = sum(r["collisions"] > 0 for r in starts["records"])
-    bts = {v: batch(folder, quick, v, progress) for v in ("design", "tuned")}
+    starts = {}
+    for variant in ("tuned", "learned"):
+        if progress:
+            print(f"  fleet: thesis course, MJX, {variant}, 8 jittered starts", flush=True)
+        starts[variant] = _cached(folder, f"thesis_starts_{variant}",
+                                  sl if variant == "learned" else s,
+                                  lambda v=variant: thesis_starts(variant=v))
+    bts = {v: batch(folder, quick, v, progress) for v in VARIANTS}
     summs = {v: batch_summary(bt["records"]) for v, bt in bts.items()}
+    plot_membership_change(flight_settings("tuned")[0], learned[0],
+                           folder / "membership_tuned_learned.png")
 
     rows = []
     for variant, r in runs.items():
         m = r["metrics"]
-        label = "as designed" if variant == "design" else "tuned"
+        label = LABELS[variant]
+        why = ("; as designed (the thesis's sets as printed) the workers top out at the "
+               "leader's cruise speed, loop round their slots and the ±150° deviation FIS "
+               "swings the formation: docs/fleet.md, 'Why the designed fleet misses'"
+               if variant == "design" else "")
+        excluded = m["excluded_time_s"] > 0
         rows += [
             (f"ch.4 §IV Fig.14 course ({label}, MJX): collisions", "0 (V-REP)",
              f"{m['collisions']}", f"drone–drone {m['collisions_drone']}, drone–obstacle "
              f"{m['collisions_obstacle']} contact events; reached goal: "
              f"{'yes' if m['reached_goal'] else 'no'}"
-             + (f" in {m['time_to_goal_s']:.1f} s" if m['reached_goal'] else "")),
+             + (f" in {m['time_to_goal_s']:.1f} s" if m['reached_goal'] else "")
+             + (why if m["collisions"] else "")),
             (f"ch.4 §IV Fig.15 max worker–leader distance deviation ({label}) [m]", "≤ 0.20",
              f"{m['max_distance_deviation_m']:.3f}",
-             (f"outside {m['excluded_time_s']:.1f} s of cruiser↔line transitions; p50/p95 "
-              f"{m['deviation_p50_m']:.3f}/{m['deviation_p95_m']:.3f} m")),
-            (f"ch.4 §IV Fig.15 max deviation, whole flight, no exclusion ({label}) [m]",
-             "≤ 0.20", f"{m['max_distance_deviation_all_m']:.3f}",
-             "every control period, transitions included"),
+             ((f"outside {m['excluded_time_s']:.1f} s of cruiser↔line transitions"
+               if excluded else "no transition to exclude: the whole flight")
+              + f"; p50/p95 {m['deviation_p50_m']:.3f}/{m['deviation_p95_m']:.3f} m"
+              + (why if m["max_distance_deviation_m"] > THESIS["max_deviation_m"] else ""))),
         ]
-    rows.append(((f"ch.4 §IV Fig.15 max deviation over {starts['n']} jittered starts "
-                 "(tuned) [m]"), "≤ 0.20 (one run)",
-                 f"median {np.median(sd):.3f}, worst {sd.max():.3f}",
-                 (f"{s_ok} of {starts['n']} flights ≤ 0.20 m; flights with a collision "
-                  f"{s_col} of {starts['n']}; starts jittered by {starts['jitter_m']:g} m")))
+        if excluded:  # else the same number as the row above
+            rows.append((f"ch.4 §IV Fig.15 max deviation, whole flight, no exclusion "
+                         f"({label}) [m]", "≤ 0.20", f"{m['max_distance_deviation_all_m']:.3f}",
+                         "every control period, transitions included"
+                         + (why if m["max_distance_deviation_all_m"] > THESIS["max_deviation_m"]
+                            else "")))
+    sd, s_ok, s_col = {}, {}, {}
+    for variant, st in starts.items():
+        sd[variant] = np.array([r["max_distance_deviation_m"] for r in st["records"]])
+        s_ok[variant] = int(np.sum(sd[variant] <= THESIS["max_deviation_m"]))
+        s_col[variant] = sum(r["collisions"] > 0 for r in st["records"])
+        rows.append(((f"ch.4 §IV Fig.15 max deviation over {st['n']} jittered starts "
+                      f"({LABELS[variant]}) [m]"), "≤ 0.20 (one run)",
+                     f"median {np.median(sd[variant]):.3f}, worst {sd[variant].max():.3f}",
+                     (f"{s_ok[variant]} of {st['n']} flights ≤ 0.20 m; flights with a "
+                      f"collision {s_col[variant]} of {st['n']}; starts jittered by "
+                      f"{st['jitter_m']:g} m")))
     for v, summ in summs.items():
-        bt, label = bts[v], "as designed" if v == "design" else "tuned"
+        bt, label = bts[v], LABELS[v]
         rows += [
             (f"ch.4 batch ({label}): success rate, {summ['n']} random courses",
              "— (one course)", _rate(summ["success"]),
@@ -651,38 +778,39 @@ def fleet_study(outdir, quick: bool = False, progress: bool = True):
         ]
 
     lines = batch_table(summs)
+    ms = {v: r["metrics"] for v, r in runs.items()}
+
+    def each(fmt):
+        return " | ".join(fmt(ms[v]) for v in VARIANTS)
 
     md = ["## Quadral-fuzzy fleet (ch.4)", "",
           ("The Fig.14-like course (`thesis_course`), MJX physics, the thesis's result "
-           "against ours:"), "",
-          "| quantity | thesis (V-REP, §IV) | as designed | tuned (`study.TUNED`) |",
-          "|---|---|---|---|"]
-    d, t = runs["design"]["metrics"], runs["tuned"]["metrics"]
-
-    def both(fmt):
-        return f"{fmt(d)} | {fmt(t)}"
-
-    md += [
-        "| collisions (drone–drone + drone–obstacle events) | 0 | "
-        + both(lambda m: f"{m['collisions']} ({m['collisions_drone']} + "
-               f"{m['collisions_obstacle']})") + " |",
-        "| max worker–leader distance deviation, outside cruiser↔line transitions [m] | "
-        "≤ 0.20 | " + both(lambda m: f"{m['max_distance_deviation_m']:.3f} (excl. "
-                           f"{m['excluded_time_s']:.0f} s)") + " |",
-        "| the same over the whole flight, no exclusion [m] | ≤ 0.20 (\"a maximum of 20 "
-        "centimeters\") | " + both(lambda m: f"{m['max_distance_deviation_all_m']:.3f}")
-        + " |",
-        "| deviation p50 / p95 [m] | — (Fig.15 boxplots) | "
-        + both(lambda m: f"{m['deviation_p50_m']:.3f} / {m['deviation_p95_m']:.3f}") + " |",
-        "| reached the goal | yes | " + both(
-            lambda m: (f"yes, {m['time_to_goal_s']:.0f} s" if m["reached_goal"] else "no"))
-        + " |", ""]
+           "against ours, for the three controller variants: as designed (the thesis's "
+           "tables), tuned by hand (`study.TUNED`) and learned over random courses "
+           "(`fleet.learned_params()`, docs/fleet.md):"), "",
+          "| quantity | thesis (V-REP, §IV) | as designed | tuned | learned |",
+          "|---|---|---|---|---|",
+          "| collisions (drone–drone + drone–obstacle events) | 0 | "
+          + each(lambda m: f"{m['collisions']} ({m['collisions_drone']} + "
+                 f"{m['collisions_obstacle']})") + " |",
+          "| max worker–leader distance deviation, outside cruiser↔line transitions [m] | "
+          "≤ 0.20 | " + each(lambda m: f"{m['max_distance_deviation_m']:.3f} (excl. "
+                             f"{m['excluded_time_s']:.0f} s)") + " |",
+          "| the same over the whole flight, no exclusion [m] | ≤ 0.20 (\"a maximum of 20 "
+          "centimeters\") | " + each(lambda m: f"{m['max_distance_deviation_all_m']:.3f}")
+          + " |",
+          "| deviation p50 / p95 [m] | — (Fig.15 boxplots) | "
+          + each(lambda m: f"{m['deviation_p50_m']:.3f} / {m['deviation_p95_m']:.3f}") + " |",
+          "| reached the goal | yes | " + each(
+              lambda m: (f"yes, {m['time_to_goal_s']:.0f} s" if m["reached_goal"] else "no"))
+          + " |", ""]
     for variant, r in runs.items():
         m = r["metrics"]
         st = r["setup"]
-        label = "as designed" if variant == "design" else \
-            "tuned (`ds_jax.fleet.study.TUNED`: " + ", ".join(
-                f"`{k}` = {v:g}" for k, v in TUNED.items()) + ")"
+        label = {"design": "as designed",
+                 "tuned": "tuned (`ds_jax.fleet.study.TUNED`: " + ", ".join(
+                     f"`{k}` = {v:g}" for k, v in TUNED.items()) + ")",
+                 "learned": "learned (`ds_jax.fleet.learned_params()`)"}[variant]
         md += [
             f"### The Fig.14-like course, {label}", "",
             (f"MJX physics ({st['substeps']} × {1e3 * st['dt']:.0f} ms per control period), "
@@ -705,33 +833,45 @@ def fleet_study(outdir, quick: bool = False, progress: bool = True):
             + f"; safe mode {m['safe_time_s']:.1f} s, leader avoiding "
             f"{m['avoid_time_s']:.1f} s.", "",
         ]
-    ss = starts["setup"]
+    st0 = starts["tuned"]
+    ss = st0["setup"]
     md += [
-        f"### The Fig.14-like course, tuned, from {starts['n']} jittered starts", "",
+        f"### The Fig.14-like course from {st0['n']} jittered starts", "",
         (f"One flight's maximum is one sample: the same course and settings flown from "
-         f"{starts['n']} starts, each drone's start coordinates moved by "
-         f"{starts['jitter_m']:g} · U(-1, 1) m (keys `split(key({starts['seed']}), "
-         f"{starts['n']})`), in one vmapped call ({starts['wall_s']:.0f} s incl. "
-         f"compilation; sensor {ss['sensor']['n_h']} × {ss['sensor']['n_v']} rays)."), "",
-        ("| | median | mean | worst | flights ≤ 0.20 m | flights with a collision | "
-        "p95 (mean) |"), "|---|---|---|---|---|---|---|",
-        (f"| max deviation, outside transitions [m] | {np.median(sd):.3f} | {sd.mean():.3f} "
-         f"| {sd.max():.3f} | {s_ok} / {starts['n']} | {s_col} / {starts['n']} | "
-         f"{np.mean([r['deviation_p95_m'] for r in starts['records']]):.3f} |"), "",
-        "Per start [m]: " + ", ".join(f"{x:.3f}" for x in sd) + ".", ""]
-    bd, bt = bts["design"], bts["tuned"]
+         f"{st0['n']} starts, each drone's start coordinates moved by "
+         f"{st0['jitter_m']:g} · U(-1, 1) m (keys `split(key({st0['seed']}), "
+         f"{st0['n']})`), in one vmapped call per variant (sensor {ss['sensor']['n_h']} × "
+         f"{ss['sensor']['n_v']} rays)."), "",
+        ("| max deviation, outside transitions [m] | median | mean | worst | flights ≤ "
+         "0.20 m | flights with a collision | p95 (mean) | call, incl. compilation |"),
+        "|---|---|---|---|---|---|---|---|"]
+    for variant, st in starts.items():
+        d = sd[variant]
+        md.append(
+            f"| {LABELS[variant]} | {np.median(d):.3f} | {d.mean():.3f} | {d.max():.3f} | "
+            f"{s_ok[variant]} / {st['n']} | {s_col[variant]} / {st['n']} | "
+            f"{np.mean([r['deviation_p95_m'] for r in st['records']]):.3f} | "
+            f"{st['wall_s']:.0f} s |")
+    md += [""] + [f"Per start, {LABELS[v]} [m]: " + ", ".join(f"{x:.3f}" for x in sd[v]) + "."
+                  for v in starts] + [""]
+    bd = bts["design"]
     md += [
         f"### Batch: {summs['design']['n']} random courses × seeds", "",
         (f"{bd['physics']} physics on {bd['device']}, sensor "
          f"{bd['setup']['sensor']['n_h']} × {bd['setup']['sensor']['n_v']} rays, horizon "
-         f"{bd['setup']['horizon_s']:.0f} s (design) and {bt['setup']['horizon_s']:.0f} s "
-         f"(tuned: its leader is 2.7× slower), start jitter 0.1 m; {bd['wall_s']:.0f} s and "
-         f"{bt['wall_s']:.0f} s of flying in chunks of {bd['chunk']} (first chunk "
-         f"{bd['first_chunk_s']:.0f} s and {bt['first_chunk_s']:.0f} s incl. compilation). "
-         "The same courses and seeds for both. Rates with Wilson intervals, means with "
-         "normal-approximation intervals."), "",
+         + ", ".join(f"{bts[v]['setup']['horizon_s']:.0f} s ({LABELS[v]})" for v in VARIANTS)
+         + " (the tuned leader is 2.7× slower than the designed one), start jitter 0.1 m; "
+         + ", ".join(f"{bts[v]['wall_s']:.0f} s" for v in VARIANTS)
+         + f" of flying in chunks of {bd['chunk']} (first chunk incl. compilation "
+         + ", ".join(f"{bts[v]['first_chunk_s']:.0f} s" for v in VARIANTS)
+         + "). The same courses and seeds for all three. Rates with Wilson intervals, "
+         "means with normal-approximation intervals."), "",
         *lines, "",
         ("Definitions (contact events, deviation, transitions, the safe-mode hold): "
-         "`ds_jax/fleet/_sim.py`. Cached parts: `fleet/*.json`."),
+         "`ds_jax/fleet/_sim.py`. Cached parts: `fleet/*.json`."), "",
+        "### Membership functions before and after learning", "",
+        ("Every fuzzy set of the eight engines, tuned (dashed, the learning's start) and "
+         "learned (solid); the learning space and fitness are in docs/fleet.md."), "",
+        "![membership functions, tuned and learned](fleet/membership_tuned_learned.png)", "",
     ]
     return "\n".join(md) + "\n", rows

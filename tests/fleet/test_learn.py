@@ -77,7 +77,7 @@ def test_space_layout():
     # shoulders (on/outside the lock-range boundary) are pinned; 18 config fields
     n_vertices = sum({"Triangle": 3, "Trapezoid": 4}[r[4]] for r in term_rows(P_T))
     assert n_vertices == 502 == SPACE.vertex_pos.size
-    assert SPACE.size == SPACE.learned.size + len(L.CONFIG_BOUNDS)
+    assert SPACE.size == SPACE.learned.size + len(L.CONFIG_BOUNDS) + len(L.UNIVERSE_BOUNDS)
     assert SPACE.size == len(set(SPACE.labels))
     assert "cfg.worker_lateral_gain" in SPACE.labels
     assert "worker_vx.in0.A1[2]" in SPACE.labels and "worker_vx.in0.A1[0]" not in SPACE.labels
@@ -101,6 +101,28 @@ def test_theta_moves_one_vertex_by_its_universe_width():
     assert float(L.theta_to_params(SPACE, th)[1].cube_half) == pytest.approx(0.6 + 0.13, abs=1e-15)
     th[k] = 100.0
     assert float(L.theta_to_params(SPACE, th)[1].cube_half) == 1.5
+
+
+def test_theta_scales_the_leader_speed_universe():
+    # tuned: vx universe [0, 0.37]; the box of its upper edge is [0.2, 1.0] m/s
+    j = SPACE.labels.index("universe.leader_position.out0")
+    assert j == SPACE.size - 1
+    th = np.zeros(SPACE.size)
+    th[j] = 0.2  # x = 0.37 + 0.8 * 0.2 = 0.53 m/s
+    p, _ = L.theta_to_params(SPACE, th)
+    f = 0.53 / 0.37
+    vx, vx0 = p.leader_position.outputs[0], P_T.leader_position.outputs[0]
+    np.testing.assert_allclose(np.asarray(vx.range), [0.0, 0.53], rtol=1e-15)
+    for t, t0 in zip(vx.terms, vx0.terms):
+        np.testing.assert_allclose(np.asarray(t)[:4], np.asarray(t0)[:4] * f, rtol=1e-14)
+        assert float(np.asarray(t)[4]) == float(np.asarray(t0)[4])  # height kept
+    wz = p.leader_position.outputs[1]  # the other outputs keep their universe
+    np.testing.assert_array_equal(np.asarray(wz.range),
+                                  np.asarray(P_T.leader_position.outputs[1].range))
+    np.testing.assert_allclose(L.params_to_theta(SPACE, p, C_T)[j], 0.2, rtol=1e-12)
+    th[j] = -50.0  # clipped at the box: 0.2 m/s
+    p, _ = L.theta_to_params(SPACE, th)
+    assert float(np.asarray(p.leader_position.outputs[0].range)[1]) == pytest.approx(0.2)
 
 
 def test_theta_to_params_jit_vmap_and_grad():
@@ -222,21 +244,25 @@ COURSE = fleet.Course(jnp.asarray([0.0, 0.0, 2.0]), jnp.asarray([30.0, 0.0, 2.0]
                       fleet.empty_obstacles(2))
 
 
+def sig(x):
+    return 1.0 / (1.0 + math.exp(-x))
+
+
+# FitnessWeights(): 1000 fail, 200 at 10 collisions, 10 tanh(e / 0.2), 50 sigmoid((e - 0.18) /
+# 0.01), 40 tau
 @pytest.mark.parametrize("m, want", [
-    # success at 60 of 120 s, 0.2 m: 10 tanh(1) + 60/120
-    (metrics(dev=0.2, t=60.0), 10 * math.tanh(1.0) + 0.5),
-    # 3 collisions, goal at 100 s: failure + 200*3/10 + 10 tanh(0.5) + 100/120
-    (metrics(collisions=3, dev=0.1, t=100.0), 1000 + 60 + 10 * math.tanh(0.5) + 100 / 120),
-    # 50 collisions are capped at 10: + 200
-    (metrics(collisions=50, dev=0.0, t=120.0), 1000 + 200 + 0.0 + 1.0),
+    # success at 60 of 120 s, 0.2 m: 10 tanh(1) + 50 sigmoid(2) + 40 * 60/120
+    (metrics(dev=0.2, t=60.0), 10 * math.tanh(1.0) + 50 * sig(2.0) + 20.0),
+    # 3 collisions, goal at 100 s, 0.1 m
+    (metrics(collisions=3, dev=0.1, t=100.0),
+     1000 + 60 + 10 * math.tanh(0.5) + 50 * sig(-8.0) + 40 * 100 / 120),
+    # 50 collisions are capped at 10: + 200; e = 0: sigmoid(-18)
+    (metrics(collisions=50, dev=0.0, t=120.0), 1000 + 200 + 50 * sig(-18.0) + 40.0),
     # goal not reached, 15 m of the 30 m left: tau = 1 + 0.5
-    (metrics(dev=0.4, reached=False, d_end=15.0), 1000 + 10 * math.tanh(2.0) + 1.5),
-    # further than the course length from the goal: tau capped at 2
-    (metrics(dev=0.0, reached=False, d_end=45.0), 1000 + 2.0),
-    # diverged counts as a failure even at the goal
-    (metrics(dev=0.0, t=12.0, diverged=True), 1000 + 0.1),
-    # a non-finite deviation counts as infinite: 10
-    (metrics(dev=np.nan, t=0.0), 10.0),
+    (metrics(dev=0.4, reached=False, d_end=15.0),
+     1000 + 10 * math.tanh(2.0) + 50 * sig(22.0) + 40 * 1.5),
+    # a non-finite deviation counts as infinite: 10 + 50
+    (metrics(dev=np.nan, t=0.0), 60.0),
 ])
 def test_fitness_hand_values(m, want):
     ft = L.fitness_terms(m, COURSE, 120.0)
@@ -244,7 +270,25 @@ def test_fitness_hand_values(m, want):
     assert bool(ft.success) == (want < 1000)
 
 
+# FITNESS_V1, the weights of the first learned variant: no margin term, time weight 1
+@pytest.mark.parametrize("m, want", [
+    (metrics(dev=0.2, t=60.0), 10 * math.tanh(1.0) + 0.5),
+    (metrics(collisions=3, dev=0.1, t=100.0), 1000 + 60 + 10 * math.tanh(0.5) + 100 / 120),
+    (metrics(collisions=50, dev=0.0, t=120.0), 1000 + 200 + 0.0 + 1.0),
+    (metrics(dev=0.4, reached=False, d_end=15.0), 1000 + 10 * math.tanh(2.0) + 1.5),
+    # further than the course length from the goal: tau capped at 2
+    (metrics(dev=0.0, reached=False, d_end=45.0), 1000 + 2.0),
+    # diverged counts as a failure even at the goal
+    (metrics(dev=0.0, t=12.0, diverged=True), 1000 + 0.1),
+    (metrics(dev=np.nan, t=0.0), 10.0),
+])
+def test_fitness_v1_hand_values(m, want):
+    ft = L.fitness_terms(m, COURSE, 120.0, L.FITNESS_V1)
+    assert float(ft.total) == pytest.approx(want, rel=1e-12)
+
+
 FIT = jax.jit(lambda m: L.fitness_terms(m, COURSE, 120.0).total)
+FIT_V1 = jax.jit(lambda m: L.fitness_terms(m, COURSE, 120.0, L.FITNESS_V1).total)
 METRICS = st.builds(lambda c, e, r, t, d, v: metrics(c, e, r, t, d, v),
                     st.integers(0, 30), st.floats(0, 5), st.booleans(), st.floats(0, 120),
                     st.floats(0, 60), st.booleans())
@@ -254,15 +298,20 @@ METRICS = st.builds(lambda c, e, r, t, d, v: metrics(c, e, r, t, d, v),
 @given(METRICS, METRICS)
 def test_fitness_is_lexicographic_in_effect(a, b):
     fa, fb = float(FIT(a)), float(FIT(b))
-    assert 0.0 <= fa <= 1212.0
+    assert 0.0 <= fa <= L.FitnessWeights().bound == 1340.0
 
     def ok(m):
         return bool(m.reached_goal) and int(m.collisions) == 0 and not bool(m.diverged)
 
     if ok(a) and not ok(b):
         assert fa < fb
+    # v1 is lexicographic in collisions too (one event, 20, outweighs deviation and time, 12)
+    va, vb = float(FIT_V1(a)), float(FIT_V1(b))
+    assert 0.0 <= va <= L.FITNESS_V1.bound == 1212.0
+    if ok(a) and not ok(b):
+        assert va < vb
     if ok(a) == ok(b) and min(int(a.collisions), 10) < min(int(b.collisions), 10):
-        assert fa < fb
+        assert va < vb
 
 
 # ----------------------------------------------------------------------------- seeds
@@ -415,14 +464,15 @@ def test_learn_config_errors(tmp_path):
                        (LC._replace(sigma=float("nan")), "sigma"),
                        (LC._replace(courses=0), "courses"),
                        (LC._replace(val_courses=len(L.VAL_SEEDS) + 1), "val_courses"),
-                       (LC._replace(chunk=0), "chunk")):
+                       (LC._replace(chunk=0), "chunk"),
+                       (LC._replace(fitness=L.FitnessWeights(time=-1.0)), "fitness.time")):
         with pytest.raises(ValueError, match=match):
             L.learn(tmp_path, bad, TINY, progress=False)
     with pytest.raises(ValueError, match="kinematic"):
         L.learn(tmp_path, LC._replace(method="grad"), TINY._replace(mode="mjx"),
                 progress=False)
     with pytest.raises(ValueError, match="base"):
-        L.learn(tmp_path, LC, TINY, base="learned", progress=False)
+        L.learn(tmp_path, LC, TINY, base="thesis", progress=False)
     assert not list(tmp_path.iterdir())
 
 
@@ -496,14 +546,19 @@ def test_cli_maps_its_arguments(monkeypatch, tmp_path, capsys):
         main(["fleet", "learn", "--out", str(tmp_path), "--generations", "7",
               "--population", "6", "--courses", "5", "--mode", "mjx", "--seed", "3",
               "--method", "es", "--strategy", "open_es", "--fixed-courses",
-              "--horizon", "30", "--rays", "22x18", "--base", "design", "--test-courses", "0"])
+              "--horizon", "30", "--rays", "22x18", "--base", "learned", "--test-courses", "0",
+              "--time-weight", "12.5", "--margin-m", "0.15", "--margin-weight", "0"])
     assert e.value.code == 2 and "stop here" in capsys.readouterr().err
     lc, setup = got["lc"], got["setup"]
     assert (lc.generations, lc.population, lc.courses, lc.seed, lc.strategy, lc.resample,
             lc.test_courses) == (7, 6, 5, 3, "open_es", False, 0)
     assert (setup.mode, setup.horizon_s, setup.sensor.n_h, setup.sensor.n_v) == (
         "mjx", 30.0, 22, 18)
-    assert got["base"] == "design"
+    assert got["base"] == "learned"
+    assert lc.fitness == L.FitnessWeights(time=12.5, margin=0.0, margin_m=0.15)
+    with pytest.raises(SystemExit) as e:
+        main(["fleet", "learn", "--out", str(tmp_path), "--time-weight", "-1"])
+    assert e.value.code == 2 and "--time-weight" in capsys.readouterr().err
     with pytest.raises(SystemExit) as e:
         main(["fleet", "learn", "--out", str(tmp_path), "--population", "0"])
     assert e.value.code == 2

@@ -54,15 +54,22 @@ def test_fleet_study_quick_and_cached(tmp_path, monkeypatch):
                         orig(folder, quick, variant, progress, n_courses=3, chunk=2))
     md, rows = study.fleet_study(tmp_path, quick=True, progress=False)
     assert "## Quadral-fuzzy fleet (ch.4)" in md and "Batch: 3 random courses" in md
-    assert len(rows) == 11 and all(len(r) == 4 for r in rows)
-    assert "8 jittered starts (tuned)" in rows[6][0] and "jittered starts" in md
-    assert [r[0].split(":")[0] for r in rows[7:]] == ["ch.4 batch (as designed)"] * 2 + [
-        "ch.4 batch (tuned)"] * 2
+    # three variants: 3 thesis-course rows each, 2 jittered-start rows, 2 batch rows each
+    assert len(rows) == 17 and all(len(r) == 4 for r in rows)
+    assert [r[0].split("(")[1].split(",")[0].split(")")[0] for r in rows[:9:3]] == [
+        "as designed", "tuned", "learned"]
+    assert "8 jittered starts (tuned)" in rows[9][0] and "(learned)" in rows[10][0]
+    assert [r[0].split(":")[0] for r in rows[11:]] == ["ch.4 batch (as designed)"] * 2 + [
+        "ch.4 batch (tuned)"] * 2 + ["ch.4 batch (learned)"] * 2
     assert rows[1][1] == rows[2][1] == "≤ 0.20" and "no exclusion" in rows[2][0]
+    assert "| quantity | thesis (V-REP, §IV) | as designed | tuned | learned |" in md
+    assert "membership_tuned_learned.png" in md
     folder = tmp_path / "fleet"
-    for f in ("thesis_design.json", "thesis_tuned.json", "thesis_starts_tuned.json",
-              "batch_design_00000.json",
+    for f in ("thesis_design.json", "thesis_tuned.json", "thesis_learned.json",
+              "thesis_starts_tuned.json", "thesis_starts_learned.json",
+              "batch_design_00000.json", "batch_learned_00002.json",
               "batch_design_00002.json", "batch_tuned_00002.json", "fig14_paths_design.png",
+              "fig14_paths_learned.png", "membership_tuned_learned.png",
               "fig15_distances_tuned.png", "deviation_design.png", "thesis_design_log.npz"):
         assert (folder / f).exists(), f
     doc = json.loads((folder / "thesis_design.json").read_text())

@@ -1,0 +1,191 @@
+"""The learned-fleet run (issue 19): learn every fuzzy set of the fleet over random courses
+in kinematic mode, optionally go on in MJX, then confirm in MJX on the study's courses.
+
+Stages (``--stages``, in this order; each is resumable: rerun the same command and it goes
+on from the last finished generation or the last cached batch chunk):
+
+* ``kinematic`` — :func:`ds_jax.fleet.learn` into ``OUT/kinematic`` (SNES, the kinematic
+  learning setup ``fleet.learn_setup("kinematic")``) from ``--base``;
+* ``mjx`` — the same into ``OUT/mjx``, in MJX physics, from the kinematic stage's export
+  (``--mjx-generations 0``: skipped);
+* ``evaluate`` — the result (the last stage's export), ``tuned`` and ``design`` on the fleet
+  study's random courses (seed 2021; 1,024 MJX courses with the full SR4000 on a GPU, the
+  quick kinematic batch on a CPU) and on the thesis course from 8 jittered starts (MJX,
+  full SR4000), written to ``OUT/evaluate.json``.
+
+``--budget-s`` stops a learning stage cleanly after the generation that passes it (exit 0;
+rerun to go on): for device calls with a time limit.
+
+Full run (NVIDIA H100 or H200 through the device tool, 2026-12-24; numbers and card in
+docs/fleet.md, "Second device run")::
+
+    python sims/fleet_learn.py --out sims/runs/fleet_learn_v2 --base learned \\
+        --generations 30 --population 64 --courses 64 --val-courses 64 --test-courses 256
+
+Quick (CPU smoke, a minute or two)::
+
+    python sims/fleet_learn.py --out /tmp/fl --quick
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+import time
+
+
+class _Budget(Exception):
+    pass
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", required=True, type=pathlib.Path, help="output folder (created)")
+    p.add_argument("--quick", action="store_true",
+                   help="CPU smoke sizes: 2 generations of 4 x 2 courses, short flights")
+    p.add_argument("--stages", default="kinematic,mjx,evaluate",
+                   help="comma-separated stages (default: %(default)s)")
+    p.add_argument("--base", default="tuned", choices=("tuned", "design", "learned"),
+                   help="starting controllers of the kinematic stage (default: %(default)s)")
+    p.add_argument("--generations", type=int, default=30)
+    p.add_argument("--population", type=int, default=64)
+    p.add_argument("--courses", type=int, default=64)
+    p.add_argument("--val-courses", type=int, default=64)
+    p.add_argument("--test-courses", type=int, default=256)
+    p.add_argument("--sigma", type=float, default=0.01)
+    p.add_argument("--mjx-generations", type=int, default=0)
+    p.add_argument("--mjx-population", type=int, default=16)
+    p.add_argument("--mjx-courses", type=int, default=16)
+    p.add_argument("--mjx-rays", default="44x36", help="MJX stage's sensor rays NHxNV")
+    p.add_argument("--mjx-points", type=int, default=16)
+    p.add_argument("--mjx-n-face", type=int, default=2)
+    p.add_argument("--eval-courses", type=int, default=None,
+                   help="random courses of the evaluation (default: the study's, 1,024 on "
+                        "a GPU, 16 on a CPU)")
+    p.add_argument("--budget-s", type=float, default=None,
+                   help="stop a learning stage after the generation that passes this many "
+                        "seconds (rerun to go on)")
+    p.add_argument("--seed", type=int, default=0)
+    return p
+
+
+def _stop_after(budget_s, t0):
+    def on_generation(gen, rec):
+        if budget_s is not None and time.perf_counter() - t0 > budget_s:
+            raise _Budget(gen)
+    return on_generation
+
+
+def _learn_stage(fleet, folder, lc, setup, base, budget_s, t0) -> bool:
+    """True when the stage finished (its export exists)."""
+    if (folder / "config.json").exists() and (folder / "learn.json").exists():
+        doc = json.loads((folder / "learn.json").read_text())
+        if doc.get("summary") and len(doc.get("history", [])) >= lc.generations:
+            print(f"{folder.name}: done ({len(doc['history'])} generations)", flush=True)
+            return True
+    try:
+        res = fleet.learn(folder, lc, setup, base=base, on_generation=_stop_after(budget_s, t0))
+    except _Budget as b:
+        print(f"{folder.name}: stopped after generation {b.args[0]} (budget); rerun to go on",
+              flush=True)
+        return False
+    for split in ("val", "test"):
+        for who in ("base", "learned"):
+            s = res.summary.get(who, {}).get(split)
+            if s:
+                print(f"{folder.name} {who:7s} {split}: success {s['success']:.3f} collision "
+                      f"{s['collision']:.3f} within 0.20 m {s['within_020']:.3f} time "
+                      f"{s['time_to_goal_mean_s']}", flush=True)
+    return True
+
+
+def _evaluate(fleet, study, out, result_dir, quick, n_courses):
+    import jax
+
+    learned = fleet.load_learned(result_dir)
+    doc = {"result": str(result_dir), "device": str(jax.devices()[0]), "batch": {},
+           "starts": {}}
+    cache = out / "evaluate_cache"
+    for v in ("learned", "tuned", "design"):
+        t0 = time.perf_counter()
+        bt = study.batch(cache, quick=quick, variant=v, progress=False, n_courses=n_courses,
+                         settings=learned if v == "learned" else None)
+        doc["batch"][v] = {"summary": study.batch_summary(bt["records"]),
+                           "wall_s": bt["wall_s"], "call_s": time.perf_counter() - t0,
+                           "physics": bt["physics"], "setup": bt["setup"]}
+        s = doc["batch"][v]["summary"]
+        print(f"batch {v:7s}: success {s['success'][0]:.3f} collision "
+              f"{s['any_collision'][0]:.3f} within 0.20 m {s['within_020'][0]:.3f} time "
+              f"{s['time_to_goal_s'][0]:.1f} s ({bt['wall_s']:.1f} s)", flush=True)
+        (out / "evaluate.json").write_text(json.dumps(doc, indent=1, default=str))
+    if not quick:
+        for v in ("learned", "tuned"):
+            st = study.thesis_starts(variant=v, settings=learned if v == "learned" else None)
+            dev = [r["max_distance_deviation_m"] for r in st["records"]]
+            col = [r["collisions"] for r in st["records"]]
+            doc["starts"][v] = {"records": st["records"], "wall_s": st["wall_s"],
+                                "within_020": sum(d is not None and d <= 0.20 for d in dev),
+                                "with_collision": sum(c > 0 for c in col)}
+            print(f"thesis course, 8 starts, {v}: {doc['starts'][v]['within_020']} within "
+                  f"0.20 m, {doc['starts'][v]['with_collision']} with a collision; max dev "
+                  + ", ".join(f"{d:.3f}" for d in dev), flush=True)
+            (out / "evaluate.json").write_text(json.dumps(doc, indent=1, default=str))
+    return doc
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    from ds_jax import fleet
+    from ds_jax.fleet import study
+
+    stages = [s.strip() for s in args.stages.split(",") if s.strip()]
+    bad = set(stages) - {"kinematic", "mjx", "evaluate"}
+    if bad:
+        raise SystemExit(f"--stages: unknown stage(s) {sorted(bad)}")
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    if args.quick:
+        kin = fleet.LearnConfig(generations=2, population=4, courses=2, val_courses=2,
+                                test_courses=2, sigma=args.sigma, seed=args.seed)
+        setup = fleet.learn_setup("kinematic")._replace(horizon_s=6.0)
+    else:
+        kin = fleet.LearnConfig(generations=args.generations, population=args.population,
+                                courses=args.courses, val_courses=args.val_courses,
+                                test_courses=args.test_courses, sigma=args.sigma,
+                                seed=args.seed)
+        setup = fleet.learn_setup("kinematic")
+    result = None
+    if "kinematic" in stages:
+        if not _learn_stage(fleet, out / "kinematic", kin, setup, args.base, args.budget_s, t0):
+            return 0
+        result = out / "kinematic"
+    if "mjx" in stages and args.mjx_generations > 0:
+        nh, nv = (int(x) for x in args.mjx_rays.lower().split("x"))
+        msetup = fleet.learn_setup("mjx")
+        msetup = msetup._replace(sensor=msetup.sensor._replace(n_h=nh, n_v=nv),
+                                 n_points=args.mjx_points, n_face=args.mjx_n_face)
+        mlc = kin._replace(generations=args.mjx_generations, population=args.mjx_population,
+                           courses=args.mjx_courses, val_courses=args.mjx_courses,
+                           test_courses=min(args.test_courses, 64))
+        base = fleet.load_learned(out / "kinematic")
+        if not _learn_stage(fleet, out / "mjx", mlc, msetup, base, args.budget_s, t0):
+            return 0
+        result = out / "mjx"
+    if "evaluate" in stages:
+        if result is None:
+            result = out / ("mjx" if (out / "mjx" / "config.json").exists() else "kinematic")
+        _evaluate(fleet, study, out, result, args.quick or jax.default_backend() != "gpu",
+                  args.eval_courses or (2 if args.quick else None))
+    print(f"done in {time.perf_counter() - t0:.0f} s", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
