@@ -7,7 +7,8 @@ detector on onnxruntime and the darknet importer (``_detector``, ``_darknet``), 
 analysis — tokens (``_lexical``, ch.6 eq.1-5),
 syntax analysis with both thesis matchers (``_syntax``, eq.6-8 corrected), our Kalman
 tracker (``_tracker``), prediction and collision alerts (``_prediction``, eq.9-10
-corrected), CLEAR-MOT / IDF1 (``_metrics``), videos and top views of a run (``_video``).
+corrected), CLEAR-MOT / IDF1 / identity events (``_metrics``), HOTA (``_hota``), videos
+and top views of a run (``_video``).
 
 Names are imported lazily (PEP 562), so ``from ds_jax.spatial import YoloDetector`` works
 without JAX installed (the Jetson edge path); the JAX parts load on first use.
@@ -65,8 +66,9 @@ _EXPORTS = {
         "run_sequence", "token_records"),
     "_video": ("VideoWriter", "annotate", "compose", "top_view", "write_video"),
     "_metrics": (
-        "MOTData", "MOTSummary", "evaluate_mot", "iou_matrix", "mot_metrics", "read_mot",
-        "tokens_without_velocity", "write_mot"),
+        "MOTData", "MOTEvents", "MOTSummary", "evaluate_mot", "iou_matrix", "mot_metrics",
+        "read_mot", "tokens_without_velocity", "write_mot", "write_mot_events"),
+    "_hota": ("HOTA_ALPHAS", "HOTAResult", "combine_hota"),
 }
 _WHERE = {name: mod for mod, names in _EXPORTS.items() for name in names}
 __all__ = sorted(_WHERE)

@@ -1,23 +1,44 @@
-"""Multi-object tracking metrics (numpy): CLEAR-MOT, IDF1, and the thesis's velocity-error share.
+"""Multi-object tracking metrics (numpy): CLEAR-MOT, IDF1, HOTA, the thesis's velocity-error share.
 
 CLEAR-MOT (Bernardin & Stiefelhagen, "Evaluating multiple object tracking performance: the
 CLEAR MOT metrics", EURASIP JIVP 2008). Per frame, in time order:
 
 1. every ground-truth object ``o`` whose last correspondence ``(o, h)`` is still mutual
    (``h``'s last object is ``o``) keeps it when ``h`` is present and ``dist(o, h)`` is
-   within the threshold;
+   within the threshold (``continuity="motmetrics"``: py-motmetrics 1.4.0's rule, without
+   the mutual condition, objects in row order);
 2. the remaining objects and hypotheses are matched by the Hungarian algorithm
    (``scipy.optimize.linear_sum_assignment``) over the pairs within the threshold: first
    as many matches as possible, then the least total distance;
 3. a match of step 2 whose object was last matched to another hypothesis (at any earlier
-   frame, also across a gap where the object was missed) is a mismatch (ID switch).
+   frame, also across a gap where the object was missed; with ``max_switch_time`` only if
+   the object was present at most that many frames before) is a mismatch (ID switch).
 
 Unmatched objects are misses (FN), unmatched hypotheses false positives (FP);
-``MOTA = 1 - (FN + FP + IDSW) / GT`` (GT = object instances over all frames) and
+``MOTA = 1 - (FN + FP + IDSW) / GT`` (GT = object instances over all frames),
+``MODA = 1 - (FN + FP) / GT`` and
 ``MOTP = Σ d / matches`` in the distance's unit (``1 - IoU`` for boxes, metres for 3D points;
-NaN when nothing matched). Mostly tracked / lost: matched in >= 80 % / < 20 % of the frames
-where the object is present; fragmentations: a trajectory's matched runs minus one (it was
-lost and found again).
+NaN when nothing matched; py-motmetrics' MOTP, TrackEval's is the mean IoU). Mostly
+tracked / lost: matched in >= 80 % / < 20 % of the frames where the object is present;
+fragmentations: a trajectory's matched runs minus one (it was lost and found again).
+``num_matches`` counts every match including the switches: py-motmetrics calls that
+``num_detections`` (also given) and its ``num_matches`` is ``num_detections - num_switches``.
+
+Identity events (py-motmetrics 1.4.0): a step-2 match whose hypothesis was last matched to
+another object is a TRANSFER (``num_transfer``); a switch to a hypothesis never matched
+before is an ASCEND, a transfer of an object never matched before a MIGRATE. With
+``events=True`` the per-frame log (:class:`MOTEvents`, :func:`write_mot_events`) lists them
+in py-motmetrics' order. A sequence without ground truth is valid: every hypothesis is a
+FP, and MOTA, MODA (-inf, or NaN with no hypothesis either), IDR and recall (NaN) follow
+py-motmetrics' NumPy division; IDP and precision are 0 when there is no hypothesis
+(py-motmetrics: NaN). Frames without any row count in ``num_frames`` when given
+(``frames=``), as py-motmetrics counts every frame it is updated with.
+
+HOTA (Luiten et al., IJCV 2021; TrackEval's definitions, :mod:`~ds_jax.spatial._hota`):
+HOTA, DetA, AssA, LocA, DetRe, DetPr, AssRe, AssPr averaged over α = 0.05 … 0.95, per α in
+``MOTSummary.hota_alpha``. Similarity: the IoU for boxes (every pair with IoU > 0 is kept,
+not only those above the threshold); for distances ``max(0, 1 - d / threshold)``, so 3D
+points score with ``threshold`` as the distance of zero similarity.
 
 IDF1 (Ristani et al., "Performance measures and a data set for multi-target, multi-camera
 tracking", ECCV-W 2016): a global one-to-one matching of ground-truth to hypothesis
@@ -67,8 +88,10 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from .._util import atomic_text
+from ._hota import HOTAResult, _HOTAPairs, similarity
 
 DISTANCES = ("iou", "euclidean")
+CONTINUITY = ("mutual", "motmetrics")  # step 1's rule (mot_metrics(continuity=))
 MOSTLY_TRACKED = 0.8  # share of frames matched (>=)
 MOSTLY_LOST = 0.2  # share of frames matched (<)
 MAX_PAIRS_PER_FRAME = 10_000_000  # valid (gt, hyp) pairs in one frame (~0.5 GB); more: ValueError
@@ -116,10 +139,41 @@ class MOTSummary(NamedTuple):
     num_fragmentations: int
     precision: float  # matches / predictions
     recall: float  # matches / objects
+    moda: float  # 1 - (FN + FP) / GT
+    num_detections: int  # py-motmetrics' num_detections: matches incl. switches (= num_matches)
+    num_transfer: int  # a hypothesis matched to another object than it last was
+    num_ascend: int  # a switch to a hypothesis never matched before
+    num_migrate: int  # a transfer to an object never matched before
+    hota: float  # HOTA and its parts: means over the 19 thresholds (TrackEval)
+    deta: float
+    assa: float
+    loca: float
+    detre: float
+    detpr: float
+    assre: float
+    asspr: float
+    hota_alpha: HOTAResult | None = None  # per threshold (None when hota=False)
+    events: MOTEvents | None = None  # the event log (events=True)
 
     def as_dict(self) -> dict:
+        """The scalar metrics (not ``hota_alpha``, ``events``) as floats and ints."""
         return {k: (float(v) if isinstance(v, float) else int(v))
-                for k, v in self._asdict().items()}
+                for k, v in self._asdict().items() if k not in ("hota_alpha", "events")}
+
+
+EVENT_TYPES = ("MATCH", "SWITCH", "TRANSFER", "ASCEND", "MIGRATE", "MISS", "FP")
+
+
+class MOTEvents(NamedTuple):
+    """Per-frame event log in py-motmetrics' order (its ``mot_events`` without RAW rows): per
+    frame the kept matches, then each new match as [ASCEND] [MIGRATE, TRANSFER] then MATCH or
+    SWITCH, then MISS per unmatched object, FP per unmatched hypothesis (k events)."""
+
+    frame: np.ndarray  # (k,) int64
+    type: np.ndarray  # (k,) str, one of EVENT_TYPES
+    oid: np.ndarray  # (k,) float64 object id (NaN for FP)
+    hid: np.ndarray  # (k,) float64 hypothesis id (NaN for MISS)
+    distance: np.ndarray  # (k,) float64 (NaN for MISS and FP)
 
 
 # -------------------------------------------------------------------------- distances
@@ -357,6 +411,69 @@ def _frame_pairs(kind, fn, g, h, max_d, where):
     return _euclidean_pairs(g, h, max_d, where)
 
 
+def _pair_distances(kind, g, h):
+    """Distances of row pairs ``g[k]``, ``h[k]`` with the float operations of
+    :func:`iou_matrix` (as ``1 - IoU``) or :func:`euclidean_matrix` (bit-identical)."""
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        if kind == "iou":
+            iw = np.clip(np.minimum(g[:, 0] + g[:, 2], h[:, 0] + h[:, 2])
+                         - np.maximum(g[:, 0], h[:, 0]), 0, None)
+            ih = np.clip(np.minimum(g[:, 1] + g[:, 3], h[:, 1] + h[:, 3])
+                         - np.maximum(g[:, 1], h[:, 1]), 0, None)
+            inter = iw * ih
+            union = g[:, 2] * g[:, 3] + h[:, 2] * h[:, 3] - inter
+            return 1.0 - np.where(union > 0, inter / np.where(union > 0, union, 1.0), np.nan)
+        d = g - h
+        return np.sqrt(np.sum(d * d, axis=-1))
+
+
+def _small_frame_pairs(kind, gx, hx, g_by_f, h_by_f, max_d):
+    """Valid pairs ``{frame: (a, b, d)}`` of every frame with ``n * m <= DENSE_BLOCK`` under
+    a built-in distance, all pairs of many frames evaluated at once (chunks of about
+    DENSE_BLOCK pairs): the same pairs and distances as :func:`_frame_pairs`, without a
+    Python call per frame."""
+    sel = [(fr, ga, h_by_f[fr]) for fr, ga in g_by_f.items()
+           if fr in h_by_f and ga.size * h_by_f[fr].size <= DENSE_BLOCK]
+    if kind == "callable" or gx.shape[1] == 0:
+        return {}
+    out = {}
+    sizes = np.array([ga.size * ha.size for _, ga, ha in sel], np.int64)
+    ends = np.cumsum(sizes)
+    i = 0
+    while i < len(sel):
+        j = max(int(np.searchsorted(ends, ends[i] - sizes[i] + DENSE_BLOCK, "right")), i + 1)
+        chunk = sel[i:j]
+        n = np.array([c[1].size for c in chunk], np.int64)
+        m = np.array([c[2].size for c in chunk], np.int64)
+        nm = n * m
+        owner = np.repeat(np.arange(len(chunk)), nm)
+        q = np.arange(owner.size) - np.repeat(np.cumsum(nm) - nm, nm)
+        mo = m[owner]
+        ia = q // mo
+        ib = q - ia * mo
+        gr = np.concatenate([c[1] for c in chunk])[(np.cumsum(n) - n)[owner] + ia]
+        hr = np.concatenate([c[2] for c in chunk])[(np.cumsum(m) - m)[owner] + ib]
+        if kind == "iou":  # IoU > 0 needs overlap in x (max_d < 1): test that first
+            g, h = gx[gr], hx[hr]
+            with np.errstate(invalid="ignore", over="ignore"):
+                pre = np.flatnonzero(np.minimum(g[:, 0] + g[:, 2], h[:, 0] + h[:, 2])
+                                     - np.maximum(g[:, 0], h[:, 0]) > 0)
+            owner, ia, ib, gr, hr = owner[pre], ia[pre], ib[pre], gr[pre], hr[pre]
+        d = _pair_distances(kind, gx[gr], hx[hr])
+        with np.errstate(invalid="ignore"):
+            keep = np.flatnonzero(np.isfinite(d) & (d <= max_d))
+        cnt = np.bincount(owner[keep], minlength=len(chunk))
+        if cnt.size and cnt.max() > MAX_PAIRS_PER_FRAME:
+            raise _too_many_pairs(int(cnt.max()), f"frame {chunk[int(np.argmax(cnt))][0]}")
+        ia, ib, d = ia[keep], ib[keep], d[keep]
+        bounds = np.r_[0, np.cumsum(cnt)]
+        for k, c in enumerate(chunk):
+            s, e = bounds[k], bounds[k + 1]
+            out[c[0]] = (ia[s:e], ib[s:e], d[s:e])
+        i = j
+    return out
+
+
 # ------------------------------------------------------------------------ assignment
 
 
@@ -438,11 +555,12 @@ def _match_frame(ia, ib, d):
     return np.concatenate(chosen)
 
 
-def _max_weight_matching(gi, hi, w):
-    """Largest ``Σ w`` of a one-to-one matching over sparse edges ``(gi, hi)`` with weights
-    ``w > 0`` (IDF1's IDTP), solved per connected component."""
+def _best_matching(gi, hi, w):
+    """Indices of the edges of a one-to-one matching of the largest ``Σ w`` over sparse
+    edges ``(gi, hi)`` with weights ``w > 0``, solved per connected component (dense
+    Hungarian up to :data:`DENSE_ASSIGNMENT` entries, else sparse LAPJVsp)."""
     if gi.size == 0:
-        return 0
+        return np.zeros(0, np.int64)
     ur, ra = np.unique(gi, return_inverse=True)
     uc, rb = np.unique(hi, return_inverse=True)
     if ur.size * uc.size <= SMALL_ASSIGNMENT:
@@ -451,20 +569,28 @@ def _max_weight_matching(gi, hi, w):
         lab = _components(ra, rb, ur.size, uc.size)
     order = np.argsort(lab, kind="stable")
     _, start, cnt = np.unique(lab[order], return_index=True, return_counts=True)
-    total = int(w[order[start[cnt == 1]]].sum())
+    chosen = [order[start[cnt == 1]]]
     for s, c in zip(start[cnt > 1].tolist(), cnt[cnt > 1].tolist()):
         e = order[s:s + c]
         rr, ri = np.unique(ra[e], return_inverse=True)
         cc, ci = np.unique(rb[e], return_inverse=True)
         if rr.size * cc.size <= DENSE_ASSIGNMENT:
-            sub = np.zeros((rr.size, cc.size), np.int64)
+            sub = np.zeros((rr.size, cc.size))
             sub[ri, ci] = w[e]
+            eidx = np.full((rr.size, cc.size), -1, np.int64)
+            eidx[ri, ci] = e
             r, c_ = linear_sum_assignment(sub, maximize=True)
-            total += int(sub[r, c_].sum())
+            got = eidx[r, c_]
+            chosen.append(got[got >= 0])
         else:
-            got = _sparse_min_matching(ri, ci, -w[e].astype(float), rr.size, cc.size)
-            total += int(w[e[got]].sum())
-    return total
+            chosen.append(e[_sparse_min_matching(ri, ci, -w[e].astype(float), rr.size,
+                                                 cc.size)])
+    return np.concatenate(chosen)
+
+
+def _max_weight_matching(gi, hi, w):
+    """Largest ``Σ w`` of a one-to-one matching over sparse edges (IDF1's IDTP)."""
+    return int(w[_best_matching(gi, hi, w)].sum())
 
 
 class _PairCounter:
@@ -539,13 +665,18 @@ def _check_rows(frames, ids, feats, name):
                                  f"({MAX_INDEX}), got {v[np.argmax(np.abs(v))]:g}")
     f = f.astype(np.int64)
     i = i.astype(np.int64)
-    if f.size:
-        key = np.stack([f, i], axis=1)
-        u, cnt = np.unique(key, axis=0, return_counts=True)
-        if np.any(cnt > 1):
-            fr, oid = u[np.argmax(cnt > 1)]
-            raise ValueError(f"{name}: id {oid} appears more than once in frame {fr}")
+    k = _first_duplicate(f, i)
+    if k is not None:
+        raise ValueError(f"{name}: id {k[1]} appears more than once in frame {k[0]}")
     return f, i, x
+
+
+def _first_duplicate(f, i):
+    """The smallest ``(frame, id)`` that occurs more than once, or None (one sort)."""
+    order = np.lexsort((i, f))
+    fs, is_ = f[order], i[order]
+    dup = np.flatnonzero((fs[1:] == fs[:-1]) & (is_[1:] == is_[:-1]))
+    return (int(fs[dup[0]]), int(is_[dup[0]])) if dup.size else None
 
 
 def _frame_index(frames):
@@ -555,9 +686,44 @@ def _frame_index(frames):
     return {int(fr): order[bounds[k]:bounds[k + 1]] for k, fr in enumerate(uf)}
 
 
+def _quiet_div(a, b) -> float:
+    """``a / b`` as py-motmetrics' ``quiet_divide`` (NumPy): ±inf for ``a / 0``, NaN for
+    ``0 / 0``."""
+    if b:
+        return a / b
+    return float("nan") if a == 0 else math.copysign(math.inf, a)
+
+
+def _check_frames(frames, data_frames):
+    """Sorted unique frame numbers of the sequence (``frames=`` of :func:`mot_metrics`)."""
+    f = np.asarray(list(frames) if not isinstance(frames, np.ndarray) else frames)
+    if f.ndim != 1:
+        raise ValueError(f"frames: expected a 1-D sequence of frame numbers, got shape "
+                         f"{f.shape}")
+    if f.size and not np.issubdtype(f.dtype, np.integer):
+        try:
+            v = f.astype(float)
+        except (TypeError, ValueError):
+            raise ValueError(f"frames: expected integers, got {f.dtype}") from None
+        if not (np.all(np.isfinite(v)) and np.all(v == np.round(v))):
+            raise ValueError("frames: expected integers")
+        if np.max(np.abs(v)) > MAX_INDEX:
+            raise ValueError(f"frames: integers of magnitude <= 2**53 ({MAX_INDEX}) expected")
+        f = v
+    f = np.unique(f.astype(np.int64))
+    missing = np.setdiff1d(data_frames, f)
+    if missing.size:
+        raise ValueError(f"frames: frame {int(missing[0])} has rows but is not in frames "
+                         f"({missing.size} such frame(s))")
+    return f
+
+
 def mot_metrics(gt_frames, gt_ids, gt_features, hyp_frames, hyp_ids, hyp_features, *,
-                distance: str | Callable = "iou", threshold: float = 0.5) -> MOTSummary:
-    """CLEAR-MOT and IDF1 of a hypothesis sequence against ground truth.
+                distance: str | Callable = "iou", threshold: float = 0.5, frames=None,
+                max_switch_time: float = math.inf, continuity: str = "mutual",
+                hota: bool = True, events: bool = False) -> MOTSummary:
+    """CLEAR-MOT, IDF1, identity events and HOTA of a hypothesis sequence against ground
+    truth.
 
     Memory grows with the number of rows and of valid (gt, hyp) pairs per frame, never with
     (boxes per frame)²: see the module docstring ("Sizes and memory") for the gating and
@@ -565,20 +731,35 @@ def mot_metrics(gt_frames, gt_ids, gt_features, hyp_frames, hyp_ids, hyp_feature
 
     Args:
         gt_frames, gt_ids: (n,) integers (magnitude <= 2**53), one row per ground-truth
-            object instance.
+            object instance (n may be 0: a sequence without ground truth).
         gt_features: (n, d) boxes ``(left, top, width, height)`` for ``"iou"``, points for
             ``"euclidean"``, anything a callable distance takes.
         hyp_frames, hyp_ids, hyp_features: the same for the tracker's output.
         distance: ``"iou"`` | ``"euclidean"`` | callable (see the module docstring).
-        threshold: minimum IoU (``"iou"``) or maximum distance (others).
+        threshold: minimum IoU (``"iou"``) or maximum distance (others; also HOTA's ``d0``).
+        frames: the sequence's frame numbers, including frames without any row (they count
+            in ``num_frames``, as py-motmetrics counts every frame it is given); every frame
+            with rows must be in it. Default: the frames that have rows.
+        max_switch_time: a new match of an object last matched to another hypothesis is a
+            switch only if the object was present at most this many frames earlier
+            (py-motmetrics' ``max_switch_time``; default: always).
+        continuity: step 1's rule (module docstring). ``"mutual"``: an object keeps its
+            last hypothesis only while that hypothesis's last object is still it (CLEAR-MOT:
+            the mapping stays one-to-one). ``"motmetrics"``: py-motmetrics 1.4.0's rule, an
+            object takes its last hypothesis back even after it was matched to another
+            object (the first such object in row order wins); the two differ only then, e.g.
+            TUD-Campus frame 66: one TRANSFER more under ``"mutual"``, nothing else.
+        hota: also compute HOTA and its parts (TrackEval; :mod:`~ds_jax.spatial._hota`);
+            False leaves them NaN (and skips the pairs with IoU below the threshold).
+        events: also return the event log (:class:`MOTEvents`) in ``events``.
 
     Returns:
         :class:`MOTSummary`.
 
     Raises:
-        ValueError: bad shapes, duplicate (frame, id) rows, no ground truth, bad threshold,
-        more valid pairs in one frame than :data:`MAX_PAIRS_PER_FRAME`, or more distinct
-        co-occurring id pairs than :data:`MAX_ID_PAIRS`.
+        ValueError: bad shapes, duplicate (frame, id) rows, bad threshold, frames or
+        max_switch_time, more valid pairs in one frame than :data:`MAX_PAIRS_PER_FRAME`, or
+        more distinct co-occurring id pairs than :data:`MAX_ID_PAIRS`.
 
     Example:
         >>> b = [[0, 0, 10, 10]]
@@ -587,105 +768,188 @@ def mot_metrics(gt_frames, gt_ids, gt_features, hyp_frames, hyp_ids, hyp_feature
         (0.5, 1, 0.5)
     """
     kind, fn, max_d = _distance_fn(distance, threshold)
+    try:
+        mst = float(max_switch_time)
+    except (TypeError, ValueError):
+        raise ValueError(f"max_switch_time: expected a number of frames >= 0, got "
+                         f"{max_switch_time!r}") from None
+    if not mst >= 0:
+        raise ValueError(f"max_switch_time: expected a number of frames >= 0, got {mst}")
+    if continuity not in CONTINUITY:
+        raise ValueError(f"continuity: expected one of {CONTINUITY}, got {continuity!r}")
+    mutual = continuity == "mutual"
     gf, gi, gx = _check_rows(gt_frames, gt_ids, gt_features, "gt")
     hf, hi, hx = _check_rows(hyp_frames, hyp_ids, hyp_features, "hyp")
-    if gf.size == 0:
-        raise ValueError("gt: no ground-truth rows (MOTA is undefined)")
     if kind == "iou":
         for nm, x in (("gt", gx), ("hyp", hx)):
             if x.shape[1] != 4:
                 raise ValueError(f"{nm}: the IoU distance needs (n, 4) boxes (left, top, "
                                  f"width, height), got {x.shape}")
-    elif kind == "euclidean" and hf.size and gx.shape[1] != hx.shape[1]:
+    elif kind == "euclidean" and hf.size and gf.size and gx.shape[1] != hx.shape[1]:
         raise ValueError(f"hyp: points of dimension {hx.shape[1]}, but gt has "
                          f"{gx.shape[1]}")
     g_by_f, h_by_f = _frame_index(gf), _frame_index(hf)
-    frames = sorted(set(g_by_f) | set(h_by_f))
+    data_frames = np.asarray(sorted(set(g_by_f) | set(h_by_f)), np.int64)
+    n_frames = (data_frames.size if frames is None else
+                _check_frames(frames, data_frames).size)
     g_uid, g_inv = np.unique(gi, return_inverse=True)
     h_uid, h_inv = np.unique(hi, return_inverse=True)
-    tp = _PairCounter(h_uid.size)  # IDF1 co-occurrences, sparse
-    status = {int(g): [] for g in g_uid}  # matched or not, per present frame
-    last_h: dict[int, int] = {}
-    last_o: dict[int, int] = {}
-    fn_n = fp_n = sw = nm = 0
+    g_inv, h_inv = g_inv.reshape(-1), h_inv.reshape(-1)
+    n_g, n_h = g_uid.size, h_uid.size
+    tp = _PairCounter(n_h)  # IDF1 co-occurrences, sparse
+    hp = _HOTAPairs(g_inv, h_inv) if hota else None
+    # HOTA keeps every pair of similarity > 0 (IoU > 0): a superset of the CLEAR pairs
+    gate = float(np.nextafter(1.0, 0.0)) if (hota and kind == "iou") else max_d
+    # state per id index: the last hypothesis of an object, the last object of a hypothesis
+    # (-1: never matched), the frame where an object was last present
+    last_h = np.full(n_g, -1, np.int64)
+    last_o = np.full(n_h, -1, np.int64)
+    last_seen = np.zeros(n_g, np.int64)
+    col_of = np.full(n_h, -1, np.int64)  # column of a hypothesis in the current frame
+    matched = np.zeros(gf.size, bool)  # per gt row
+    fn_n = fp_n = sw = nm = n_tr = n_asc = n_mig = 0
     dsum = 0.0
     empty = np.zeros(0, np.int64)
-    for fr in frames:
+    log: list[tuple] = []
+    small = _small_frame_pairs(kind, gx, hx, g_by_f, h_by_f, gate)
+    for fr in data_frames.tolist():
         ga, ha = g_by_f.get(fr, empty), h_by_f.get(fr, empty)
         n, m = ga.size, ha.size
-        pa, pb, pd = _frame_pairs(kind, fn, gx[ga], hx[ha], max_d, f"frame {fr}")
-        tp.add(g_inv[ga][pa], h_inv[ha][pb])
-        codes = pa * max(m, 1) + pb  # sorted, as the pairs are sorted by (a, b)
-        gids, hids = gi[ga], hi[ha]
-        hpos = {int(h): j for j, h in enumerate(hids)}
+        gix, hix = g_inv[ga], h_inv[ha]
+        pa, pb, pd = small.pop(fr) if fr in small else _frame_pairs(
+            kind, fn, gx[ga], hx[ha], gate, f"frame {fr}")
+        if hp is not None:
+            sim = similarity(kind, pd, max_d)
+            k = np.flatnonzero(sim > 0)
+            hp.add(pa[k], pb[k], ga[pa[k]], ha[pb[k]], sim[k], n, m)
+        if gate != max_d:
+            k = np.flatnonzero(pd <= max_d)
+            pa, pb, pd = pa[k], pb[k], pd[k]
+        tp.add(gix[pa], hix[pb])
+        mm = max(m, 1)
+        codes = pa * mm + pb  # sorted, as the pairs are sorted by (a, b)
         g_used = np.zeros(n, bool)
         h_used = np.zeros(m, bool)
-        pairs, dists = [], []
-        keep_a, keep_b = [], []
-        for a, g in enumerate(gids):  # 1. keep mutual previous correspondences
-            h = last_h.get(int(g))
-            if h is not None and last_o.get(h) == int(g) and h in hpos:
-                keep_a.append(a)
-                keep_b.append(hpos[h])
-        if keep_a:
-            pos = _lookup(codes, np.asarray(keep_a, np.int64) * max(m, 1)
-                          + np.asarray(keep_b, np.int64))
-            for a, b, k in zip(keep_a, keep_b, pos.tolist(), strict=True):
-                if k >= 0 and not h_used[b]:
-                    pairs.append((a, b))
-                    dists.append(float(pd[k]))
-                    g_used[a] = h_used[b] = True
+        col_of[hix] = np.arange(m)
+        # 1. keep the previous correspondences that are still valid
+        a1 = np.flatnonzero(last_h[gix] >= 0)
+        hprev = last_h[gix[a1]]
+        b1 = col_of[hprev]
+        ok = b1 >= 0  # the hypothesis is present (col_of is reset after each frame)
+        if mutual:
+            ok &= last_o[hprev] == gix[a1]
+        a1, b1 = a1[ok], b1[ok]
+        k1 = _lookup(codes, a1 * mm + b1)
+        ok = k1 >= 0
+        a1, b1, k1 = a1[ok], b1[ok], k1[ok]
+        if not mutual and a1.size:  # two objects may claim one hypothesis: the first wins
+            first = np.sort(np.unique(b1, return_index=True)[1])
+            a1, b1, k1 = a1[first], b1[first], k1[first]
+        g_used[a1] = True
+        h_used[b1] = True
+        if events:
+            log += [(fr, "MATCH", g, h, d) for g, h, d in
+                    zip(gi[ga[a1]].tolist(), hi[ha[b1]].tolist(), pd[k1].tolist())]
         rest = ~g_used[pa] & ~h_used[pb]
+        k2 = np.zeros(0, np.int64)
         if np.any(rest):  # 2. Hungarian on the rest, per connected component
             e = np.flatnonzero(rest)
-            for k in e[_match_frame(pa[e], pb[e], pd[e])].tolist():
+            k2 = np.sort(e[_match_frame(pa[e], pb[e], pd[e])])
+            for k in k2.tolist():
                 a, b = int(pa[k]), int(pb[k])
-                g, h = int(gids[a]), int(hids[b])
-                if g in last_h and last_h[g] != h:  # 3. mismatch
-                    sw += 1
-                pairs.append((a, b))
-                dists.append(float(pd[k]))
-                g_used[a] = h_used[b] = True
-        for (a, b), dv in zip(pairs, dists, strict=True):
-            g, h = int(gids[a]), int(hids[b])
-            last_h[g] = h
-            last_o[h] = g
-            dsum += dv
-        nm += len(pairs)
-        fn_n += n - len(pairs)
-        fp_n += m - len(pairs)
-        for a, g in enumerate(gids):
-            status[int(g)].append(bool(g_used[a]))
+                g, h = int(gix[a]), int(hix[b])
+                # 3. mismatch: py-motmetrics' SWITCH (and ASCEND), TRANSFER (and MIGRATE)
+                switch = last_h[g] >= 0 and last_h[g] != h and fr - last_seen[g] <= mst
+                ascend = switch and last_o[h] < 0
+                transfer = last_o[h] >= 0 and last_o[h] != g
+                migrate = transfer and last_h[g] < 0
+                sw += switch
+                n_asc += ascend
+                n_tr += transfer
+                n_mig += migrate
+                if events:
+                    ev = (int(gi[ga[a]]), int(hi[ha[b]]), float(pd[k]))
+                    log += [(fr, t, *ev) for t, on in (("ASCEND", ascend),
+                            ("MIGRATE", migrate), ("TRANSFER", transfer),
+                            ("SWITCH" if switch else "MATCH", True)) if on]
+            g_used[pa[k2]] = True
+            h_used[pb[k2]] = True
+        ka = np.concatenate([k1, k2])
+        last_h[gix[pa[ka]]] = hix[pb[ka]]
+        last_o[hix[pb[ka]]] = gix[pa[ka]]
+        dsum += float(pd[k1].sum()) + float(pd[k2].sum())
+        matched[ga[pa[ka]]] = True
+        last_seen[gix] = fr
+        col_of[hix] = -1
+        nm += ka.size
+        fn_n += n - ka.size
+        fp_n += m - ka.size
+        if events:
+            log += [(fr, "MISS", g, math.nan, math.nan) for g in gi[ga[~g_used]].tolist()]
+            log += [(fr, "FP", math.nan, h, math.nan) for h in hi[ha[~h_used]].tolist()]
 
     n_gt, n_hyp = int(gf.size), int(hf.size)
     idtp = _max_weight_matching(*tp.result())
-    mt = pt = ml = frag = 0
-    for s in status.values():
-        s = np.asarray(s, bool)
-        ratio = s.mean()
-        if ratio >= MOSTLY_TRACKED:
-            mt += 1
-        elif ratio < MOSTLY_LOST:
-            ml += 1
-        else:
-            pt += 1
-        runs = int(np.sum(s[1:] & ~s[:-1]) + (1 if s[0] else 0)) if s.size else 0
-        frag += max(runs - 1, 0)
+    present = np.bincount(g_inv, minlength=n_g)
+    ratio = np.bincount(g_inv, weights=matched, minlength=n_g) / np.maximum(present, 1)
+    mt = int(np.sum(ratio >= MOSTLY_TRACKED))
+    ml = int(np.sum(ratio < MOSTLY_LOST))
+    pt = n_g - mt - ml
+    order = np.lexsort((gf, g_inv))  # rows per object in frame order
+    s, o = matched[order], g_inv[order]
+    new_run = s & np.r_[True, (o[1:] != o[:-1]) | ~s[:-1]] if s.size else s
+    runs = np.bincount(o[new_run], minlength=n_g)
+    frag = int(np.sum(np.maximum(runs - 1, 0)))
+    if hp is not None:
+        hres = hp.result(MAX_ID_PAIRS)
+        hm = hres.means()
+    else:
+        hres, hm = None, dict.fromkeys(("hota", "deta", "assa", "loca", "detre", "detpr",
+                                        "assre", "asspr"), math.nan)
+    ev = None
+    if events:
+        ev = MOTEvents(frame=np.asarray([r[0] for r in log], np.int64),
+                       type=np.asarray([r[1] for r in log], dtype="<U8"),
+                       oid=np.asarray([r[2] for r in log], float),
+                       hid=np.asarray([r[3] for r in log], float),
+                       distance=np.asarray([r[4] for r in log], float))
     return MOTSummary(
-        mota=1.0 - (fn_n + fp_n + sw) / n_gt, motp=dsum / nm if nm else float("nan"),
-        idf1=2.0 * idtp / (n_gt + n_hyp), idp=idtp / n_hyp if n_hyp else 0.0,
-        idr=idtp / n_gt, idtp=idtp, idfp=n_hyp - idtp, idfn=n_gt - idtp, num_switches=sw,
-        num_false_positives=fp_n, num_misses=fn_n, num_matches=nm, num_objects=n_gt,
-        num_predictions=n_hyp, num_frames=len(frames), num_unique_objects=int(g_uid.size),
-        num_unique_predictions=int(h_uid.size), mostly_tracked=mt, partially_tracked=pt,
-        mostly_lost=ml, num_fragmentations=frag,
-        precision=nm / n_hyp if n_hyp else 0.0, recall=nm / n_gt)
+        mota=1.0 - _quiet_div(fn_n + fp_n + sw, n_gt),
+        motp=dsum / nm if nm else float("nan"),
+        idf1=_quiet_div(2.0 * idtp, n_gt + n_hyp), idp=idtp / n_hyp if n_hyp else 0.0,
+        idr=_quiet_div(float(idtp), n_gt), idtp=idtp, idfp=n_hyp - idtp, idfn=n_gt - idtp,
+        num_switches=sw, num_false_positives=fp_n, num_misses=fn_n, num_matches=nm,
+        num_objects=n_gt, num_predictions=n_hyp, num_frames=int(n_frames),
+        num_unique_objects=int(n_g), num_unique_predictions=int(n_h),
+        mostly_tracked=mt, partially_tracked=pt, mostly_lost=ml, num_fragmentations=frag,
+        precision=nm / n_hyp if n_hyp else 0.0, recall=_quiet_div(float(nm), n_gt),
+        moda=1.0 - _quiet_div(fn_n + fp_n, n_gt), num_detections=nm, num_transfer=n_tr,
+        num_ascend=n_asc, num_migrate=n_mig, **hm, hota_alpha=hres, events=ev)
+
+
+def write_mot_events(path, events: MOTEvents) -> None:
+    """Write an event log as CSV ``frame,type,oid,hid,distance`` (empty where absent)."""
+    if not isinstance(events, MOTEvents):
+        raise TypeError(f"events: expected a MOTEvents, got {type(events).__name__}")
+
+    def num(v, fmt):
+        return "" if not math.isfinite(v) else format(v, fmt)
+
+    lines = ["frame,type,oid,hid,distance"]
+    lines += [f"{f},{t},{num(o, '.0f')},{num(h, '.0f')},{num(d, '.17g')}"
+              for f, t, o, h, d in zip(events.frame.tolist(), events.type.tolist(),
+                                       events.oid.tolist(), events.hid.tolist(),
+                                       events.distance.tolist(), strict=True)]
+    p = pathlib.Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    atomic_text(p, "\n".join(lines) + "\n")
 
 
 def evaluate_mot(gt: MOTData, hyp: MOTData, *, distance: str | Callable = "iou",
-                 threshold: float = 0.5) -> MOTSummary:
+                 threshold: float = 0.5, **options) -> MOTSummary:
     """:func:`mot_metrics` of two :class:`MOTData` (boxes for ``"iou"``, ``xyz`` for
-    ``"euclidean"``; a callable distance gets the boxes)."""
+    ``"euclidean"``; a callable distance gets the boxes); ``options``: ``frames``,
+    ``max_switch_time``, ``hota``, ``events`` of :func:`mot_metrics`."""
     for name, d in (("gt", gt), ("hyp", hyp)):
         if not isinstance(d, MOTData):
             raise TypeError(f"{name}: expected a MOTData, got {type(d).__name__}")
@@ -704,7 +968,7 @@ def evaluate_mot(gt: MOTData, hyp: MOTData, *, distance: str | Callable = "iou",
                                      "distance on x, y, z")
         gfeat, hfeat = gt.box, hyp.box
     return mot_metrics(gt.frame, gt.id, gfeat, hyp.frame, hyp.id, hfeat, distance=distance,
-                       threshold=threshold)
+                       threshold=threshold, **options)
 
 
 def tokens_without_velocity(has_velocity, mask=None) -> float:
@@ -810,7 +1074,7 @@ def read_mot(source) -> MOTData:
     conf = np.where(np.isnan(a[:, 6]), 1.0, a[:, 6])
     data = MOTData(frame=a[:, 0].astype(np.int64), id=a[:, 1].astype(np.int64),
                    box=a[:, 2:6].copy(), conf=conf, xyz=a[:, 7:10].copy())
-    if data.frame.size:
+    if _first_duplicate(data.frame, data.id) is not None:  # name the lines (slower)
         key = np.stack([data.frame, data.id], axis=1)
         _, first, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
         dup = np.flatnonzero(first[inv.reshape(-1)] != np.arange(key.shape[0]))

@@ -238,8 +238,7 @@ def test_cli_iou_and_euclidean(tmp_path, capsys):
 
 
 def test_bad_input():
-    with pytest.raises(ValueError, match="no ground-truth"):
-        mot_metrics([], [], np.zeros((0, 4)), [1], [1], [[0, 0, 1, 1]])
+    # (a sequence without ground truth is no error since issue 23: tests/spatial/test_mot_events.py)
     with pytest.raises(ValueError, match="threshold"):
         mot_metrics([1], [1], [[0, 0, 1, 1]], [1], [1], [[0, 0, 1, 1]], threshold=1.5)
     with pytest.raises(ValueError, match="threshold"):
