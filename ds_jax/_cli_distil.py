@@ -94,6 +94,12 @@ def add_parsers(subparsers) -> None:
                    help="inference of the thesis controllers (default: %(default)s)")
     e.add_argument("--only", default=None, metavar="NAMES",
                    help="comma-separated model names to export (default: all)")
+    e.add_argument("--fp16", action="store_true",
+                   help="also write NAME_fp16.onnx (float16 inside, float32 in/out) of each "
+                        "model whose error stays within 4e-3 of its output range (needs "
+                        "onnxconverter-common); index.json records each copy or refusal")
+    e.add_argument("--yolo", default=None, metavar="DETECTOR.onnx",
+                   help="with --fp16: also a float16 copy of this YOLO detector")
     e.set_defaults(distil_handler=_cmd_export)
 
 
@@ -140,8 +146,16 @@ def _cmd_export(args) -> int:
 
         params, meta = load_params(args.params)
     only = None if args.only is None else [t.strip() for t in args.only.split(",") if t.strip()]
+    if args.yolo is not None and not args.fp16:
+        raise ValueError("--yolo: only with --fp16 (the float32 detector is the input)")
+    if args.yolo is not None and not pathlib.Path(args.yolo).is_file():
+        raise FileNotFoundError(2, "no such ONNX model", args.yolo)
     index = export_models(args.out, params=params, params_meta=meta, inference=args.inference,
                           only=only, log=print)
+    if args.fp16:
+        from . import edge
+
+        index = edge.export_fp16(args.out, yolo=args.yolo, log=print)
     print(pathlib.Path(args.out) / "index.json", f"({len(index['models'])} models)")
     return 0
 

@@ -10,6 +10,7 @@
     ds-jax fleet sweep --out DIR --axis NAME=V1,V2,... [--courses B] [...]
     ds-jax distil --out DIR [--seed S] [--quick] [--seeds K] [--hidden 6|16,16] [--resume]
     ds-jax export --out DIR [--params FILE] [--inference product|mamdani] [--only NAMES]
+                  [--fp16 [--yolo DETECTOR.onnx]]
     ds-jax spatial frame --rgb RGB.png --depth D.png --depth-scale S --intrinsics FX FY CX CY
                          --model M.onnx --json OUT.json
     ds-jax spatial run FOLDER --model M.onnx --out OUT.jsonl [--video OUT.mp4]

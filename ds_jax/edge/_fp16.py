@@ -184,3 +184,54 @@ def _check(m16, m32, man: Manifest, atol, src, n_dense: int = N_DENSE) -> None:
                              f"bound {atol[c]:.3g} at {what} {r} (x = {x[r].tolist()}): "
                              f"error {err[r, c]:.3g} against float32; keep this model in "
                              "float32")
+
+
+def export_fp16(out_dir, *, yolo=None, bound: float = FP16_BOUND, log=None) -> dict:
+    """Adds float16 copies to an export folder (``ds-jax export --fp16``).
+
+    For every model of ``out_dir/index.json`` (written by ``ds_jax.distil.export_models``)
+    writes ``<name>_fp16.onnx`` and its manifest with :func:`to_fp16`, or records why the
+    copy was refused (it missed ``bound``); with ``yolo`` (a detector ``.onnx``) also
+    ``<stem>_fp16.onnx`` of it. Each index entry gains ``"precision": "float32"`` and
+    ``"fp16"``: ``{"model_file", "manifest_file", "model_sha256"}`` or ``{"refused":
+    reason}``; the detector is listed under ``"detectors"``. index.json is rewritten
+    atomically.
+
+    Returns:
+        The updated index dict.
+    """
+    import json
+
+    from .._util import atomic_text, output_lock
+
+    out = pathlib.Path(out_dir)
+    index_path = out / "index.json"
+    if not index_path.is_file():
+        raise FileNotFoundError(2, "no index.json (run the float32 export first)",
+                                str(index_path))
+    index = json.loads(index_path.read_text(encoding="utf-8"))
+    with output_lock(out):
+        for entry in index.get("models", []):
+            src = out / entry["model_file"]
+            dst = src.with_name(f"{src.stem}_fp16.onnx")
+            entry["precision"] = "float32"
+            try:
+                p, m = to_fp16(src, dst, bound=bound)
+            except ValueError as e:
+                entry["fp16"] = {"refused": " ".join(str(e).split())}
+                if log is not None:
+                    log(f"  {dst.name}: refused (FP16 error beyond {bound:g} of the range)")
+                continue
+            entry["fp16"] = {"model_file": p.name, "manifest_file": m.name,
+                             "model_sha256": read_manifest(m).model_sha256}
+            if log is not None:
+                log(f"  {p}")
+        if yolo is not None:
+            src = pathlib.Path(yolo)
+            p, _ = to_fp16(src, out / f"{src.stem}_fp16.onnx", bound=bound)
+            index["detectors"] = [{"name": src.stem, "source": str(src), "precision":
+                                   "float16", "model_file": p.name}]
+            if log is not None:
+                log(f"  {p}")
+        atomic_text(index_path, json.dumps(index, indent=2) + "\n")
+    return index

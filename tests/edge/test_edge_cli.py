@@ -258,3 +258,33 @@ def test_fp16_yolo_detections_match_float32(tmp_path):
     assert len(d32.scores) >= 5 and list(d16.classes) == list(d32.classes)
     np.testing.assert_allclose(d16.boxes, d32.boxes, atol=2.0)  # px, of a 640x480 image
     np.testing.assert_allclose(d16.scores, d32.scores, atol=0.02)
+
+
+def test_ds_jax_export_fp16(tmp_path, capsys):
+    """``ds-jax export --fp16``: copies within the bound, refusals recorded (the relevance
+    FIS's no-rule NaNs move in float16), manifests and index say the precision."""
+    import json
+
+    from ds_jax import cli as ds_cli
+
+    out = tmp_path / "onnx"
+    assert ds_cli.main(["export", "--out", str(out), "--only",
+                        "fuzzy_worker_vx,tank_relevance", "--fp16"]) == 0
+    index = json.loads((out / "index.json").read_text())
+    by = {e["name"]: e for e in index["models"]}
+    assert by["fuzzy_worker_vx"]["precision"] == "float32"
+    f16 = by["fuzzy_worker_vx"]["fp16"]
+    man = edge.read_manifest(out / f16["manifest_file"])
+    assert man.precision == "float16" and man.model_sha256 == f16["model_sha256"]
+    assert "misses the bound" in by["tank_relevance"]["fp16"]["refused"]
+    assert not (out / "tank_relevance_fp16.onnx").exists()
+    m = edge.EdgeModel(out / f16["model_file"], ["CPUExecutionProvider"])
+    ref = edge.EdgeModel(out / by["fuzzy_worker_vx"]["model_file"], ["CPUExecutionProvider"])
+    x = np.linspace([man.inputs[0].min], [man.inputs[0].max], 301)
+    w = man.outputs[0].max - man.outputs[0].min
+    assert np.abs(m.run(x) - ref.run(x)).max() <= edge.FP16_BOUND * w
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as e:
+        ds_cli.main(["export", "--out", str(out), "--yolo", "x.onnx"])
+    assert e.value.code == 2
+    assert "--yolo" in capsys.readouterr().err

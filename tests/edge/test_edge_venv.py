@@ -6,21 +6,19 @@ Oracles: the JAX path in this process (``ds_jax.fuzzy.evaluate`` of the engines,
 ``ds_jax.nets.mlp_apply`` of the net, ``ds_jax.spatial``'s YOLO decoding, lexical
 analysis, tracker and prediction on frames read by OpenCV).
 
-The venv gets numpy and onnxruntime from wheels of this interpreter's versions in a
-wheelhouse (``DS_JAX_WHEELHOUSE``, default ``~/.cache/ds_jax/wheelhouse``), downloaded
-once with ``pip download`` and installed ``--no-index``; offline and without them the
-test skips with the reason.
+The venv is packaging/ds_jax_edge/make_venv.py's: numpy and onnxruntime from wheels of
+this interpreter's versions in a wheelhouse (``DS_JAX_WHEELHOUSE``, default
+``~/.cache/ds_jax/wheelhouse``, downloaded once with ``pip download``) installed
+``--no-index``; offline and without them the tests skip with the reason.
 """
 
 from __future__ import annotations
 
 import importlib.util
 import json
-import os
 import pathlib
 import shutil
 import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -52,32 +50,12 @@ sys.exit(code)
 """
 
 
-def _backend():
+def _make_venv_module():
     spec = importlib.util.spec_from_file_location(
-        "ds_jax_edge_backend", REPO / "packaging" / "ds_jax_edge" / "_backend.py")
+        "ds_jax_edge_make_venv", REPO / "packaging" / "ds_jax_edge" / "make_venv.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
-
-
-def _wheelhouse() -> pathlib.Path:
-    import onnxruntime
-
-    house = pathlib.Path(os.environ.get("DS_JAX_WHEELHOUSE",
-                                        pathlib.Path.home() / ".cache" / "ds_jax" / "wheelhouse"))
-    want = {"numpy": np.__version__, "onnxruntime": onnxruntime.__version__}
-    missing = [f"{n}=={v}" for n, v in want.items() if not list(house.glob(f"{n}-{v}-*.whl"))]
-    if missing:
-        house.mkdir(parents=True, exist_ok=True)
-        try:
-            r = subprocess.run([sys.executable, "-m", "pip", "download", "--no-deps",
-                                "--only-binary=:all:", "-q", "-d", str(house), *missing],
-                               capture_output=True, text=True, timeout=240, check=False)
-        except subprocess.TimeoutExpired:
-            pytest.skip(f"pip download of {missing} timed out (offline?)")
-        if r.returncode != 0:
-            pytest.skip(f"cannot get wheels {missing} (offline?): {r.stderr.strip()[-300:]}")
-    return house
 
 
 @pytest.fixture(scope="module")
@@ -85,20 +63,12 @@ def venv(tmp_path_factory):
     """(python of the venv, the packages in its site-packages)."""
     if importlib.util.find_spec("venv") is None:
         pytest.skip("the venv module is not available")
-    house = _wheelhouse()
-    root = tmp_path_factory.mktemp("edge_venv")
-    whl = root / "dist"
-    whl.mkdir()
-    name = _backend().build_wheel(str(whl))
-    env_dir = root / "venv"
-    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(env_dir)], check=True,
-                   timeout=120)
-    py = env_dir / "bin" / "python"
-    r = subprocess.run([sys.executable, "-m", "pip", "--python", str(py), "install", "-q",
-                        "--no-index", "--no-deps", "--find-links", str(house), "numpy",
-                        "onnxruntime", str(whl / name)],
-                       capture_output=True, text=True, timeout=240, check=False)
-    assert r.returncode == 0, r.stderr[-2000:]
+    mv = _make_venv_module()
+    env_dir = tmp_path_factory.mktemp("edge_venv") / "venv"
+    try:
+        py = mv.make_venv(env_dir)
+    except mv.Unavailable as e:
+        pytest.skip(str(e))
     code = "import sysconfig; print(sysconfig.get_paths()['purelib'])"
     site = subprocess.run([str(py), "-c", code], capture_output=True, text=True, check=True,
                           timeout=60, cwd=str(env_dir)).stdout.strip()
