@@ -164,8 +164,14 @@ def associate_trajectories(reference, estimate, max_difference: float = TRAJ_MAX
     if idx_short.size == 0:
         names = [str(x) if isinstance(x, (str, os.PathLike)) else w
                  for x, w in ((reference, "reference"), (estimate, "estimate"))]
+        hint = ""
+        for (a, b), (na, nb) in (((t_ref, t_est), names), ((t_est, t_ref), names[::-1])):
+            ra, rb = abs(float(np.median(a))), abs(float(np.median(b)))
+            if rb > 0 and 1e8 < ra / rb < 1e10:
+                hint = (f"; the stamps of {na} look like nanoseconds, those of {nb} like "
+                        "seconds (read EuRoC files as 'euroc', or divide by 1e9)")
         raise ValueError(f"no matching timestamps between {names[0]} and {names[1]} within "
-                         f"{max_difference} s (offset {offset} s)")
+                         f"{max_difference} s (offset {offset} s){hint}")
     i_ref, i_est = (idx_short, idx_long) if est_longer else (idx_long, idx_short)
     return (Trajectory(ref.timestamps[i_ref], ref.poses[i_ref]),
             Trajectory(est.timestamps[i_est], est.poses[i_est]))

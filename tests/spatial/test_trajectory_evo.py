@@ -499,6 +499,11 @@ def test_detection_and_pairing_errors(tmp_path):
     g.write_text("5 0 0 0 0 0 0 1\n6 0 0 0 0 0 0 1\n7 0 0 0 0 0 0 1\n")
     with pytest.raises(ValueError, match=r"no matching timestamps between .*g.txt and .*x.txt"):
         ate(g, f)
+    # a TUM-layout file stamped in nanoseconds (as some SLAM systems write for EuRoC)
+    ns = tmp_path / "ns.txt"
+    ns.write_text("5000000000 0 0 0 0 0 0 1\n6000000000 0 0 0 0 0 0 1\n7e9 0 0 0 0 0 0 1\n")
+    with pytest.raises(ValueError, match=r"stamps of .*ns.txt look like nanoseconds"):
+        ate(g, ns)
     k1, k2 = tmp_path / "a.kitti", tmp_path / "b.kitti"
     one = "1 0 0 0 0 1 0 0 0 0 1 0\n"
     k1.write_text(one * 3)
