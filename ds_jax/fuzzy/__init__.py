@@ -27,7 +27,19 @@ from ._api import (
 )
 from ._engine import DEFUZZIFIERS, State
 from ._errors import FllError
+from ._explain import Explanation, OutputSets, RuleActivation, explain
 from ._expr import Expression, parse_expression
+from ._fit import (
+    TRAINABLE,
+    FitResult,
+    ParamSpace,
+    fit,
+    genfis,
+    mackey_glass,
+    mackey_glass_pairs,
+    make_loss,
+    param_space,
+)
 from ._norms import HEDGES, SNORMS, TNORMS
 from ._ops import MACHEPS
 from ._structure import (
@@ -48,23 +60,36 @@ __all__ = [
     "SEMANTICS",
     "SNORMS",
     "TNORMS",
+    "TRAINABLE",
     "Engine",
     "EngineParams",
+    "Explanation",
     "Expression",
+    "FitResult",
     "FllError",
     "OutputParams",
+    "OutputSets",
+    "ParamSpace",
+    "RuleActivation",
     "State",
     "Structure",
     "VariableParams",
     "cast_params",
     "center",
     "evaluate",
+    "explain",
+    "fit",
+    "genfis",
     "init_state",
     "load_fll",
+    "mackey_glass",
+    "mackey_glass_pairs",
     "make_batched_inference",
     "make_inference",
+    "make_loss",
     "make_step",
     "membership",
+    "param_space",
     "parse_expression",
     "read_fld",
     "write_fll",

@@ -117,7 +117,8 @@ def _fold(fn, rows):
     return acc
 
 
-def step(structure: Structure, params: EngineParams, state: State, x, memberships=None):
+def step(structure: Structure, params: EngineParams, state: State, x, memberships=None,
+         record: dict | None = None):
     """One inference. See the module docstring.
 
     Args:
@@ -130,6 +131,8 @@ def step(structure: Structure, params: EngineParams, state: State, x, membership
         memberships: batch-minor form only: ``input_memberships(structure, params, x)``
             computed by the caller (so XLA materialises them outside a loop over
             chunks instead of recomputing them inside every rule); None computes them.
+        record: a dict to fill (``fuzzy.explain``): ``"rules"`` {(block, rule): (degree,
+            fired)} and ``"chunks"`` the activations reaching each output.
 
     Returns:
         ``(new_state, y)`` with ``y`` (n_outputs,), or (n_outputs, *batch).
@@ -256,12 +259,19 @@ def step(structure: Structure, params: EngineParams, state: State, x, membership
                 deg = weights[r] * tree_value(rule.antecedent, conj, disj)
                 fired = deg >= S.threshold
                 emit(block, [r], deg[None], fired[None])
+                if record is not None:
+                    record.setdefault("rules", {})[(bi, r)] = (deg, fired)
             continue
         degrees = _block_degrees(block, prop_value, tree_value, conj, disj, dtype,
                                  S.inputs, bshape, term_vector)
         degrees = _lead(weights, nb) * degrees
         fired = degrees >= S.threshold  # NaN never fires
         emit(block, list(range(len(block.rules))), degrees, fired)
+        if record is not None:
+            record.setdefault("rules", {}).update(
+                {(bi, r): (degrees[r], fired[r]) for r in range(len(block.rules))})
+    if record is not None:
+        record["chunks"] = chunks
 
     out = []
     prev_all = []

@@ -1,0 +1,175 @@
+"""fuzzy.fit / genfis / param_space / make_loss / mackey_glass.
+
+Oracles: finite differences (gradients), a hand-written numpy integrator (Mackey-Glass),
+closed forms (MATLAB's ``peaks``, genfis's 0.5 crossings), the engine's own reference
+parameters (recovery of a fuzzylite example from its outputs), pyfuzzylite (fitted FLL).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from ds_jax import fuzzy
+
+from ..conftest import data_path
+
+
+def _peaks(x, y):  # MATLAB's peaks, closed form
+    return (3 * (1 - x) ** 2 * np.exp(-x ** 2 - (y + 1) ** 2)
+            - 10 * (x / 5 - x ** 3 - y ** 5) * np.exp(-x ** 2 - y ** 2)
+            - np.exp(-(x + 1) ** 2 - y ** 2) / 3)
+
+
+@pytest.fixture(scope="module")
+def dimmer():
+    return fuzzy.load_fll(data_path("fuzzylite", "fuzzylite-6.0", "mamdani", "SimpleDimmer.fll"))
+
+
+def test_any_theta_is_a_valid_engine_and_zero_is_the_engine(dimmer):
+    fp = fuzzy.load_fll(data_path("fuzzylite", "fuzzylite-main", "takagi-sugeno", "matlab",
+                                  "fpeaks.fll"))
+    for eng in (dimmer, fp):
+        space = fuzzy.param_space(eng, trainable=("terms", "consequents", "weights"))
+        same = space.to_params(np.zeros(space.size))
+        for a, b in zip(jax.tree.leaves(same), jax.tree.leaves(eng.params)):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=0, atol=1e-12)
+        rng = np.random.default_rng(0)
+        for scale in (1.0, 1e3, 1e6):
+            p = space.to_params(scale * rng.standard_normal(space.size))
+            for var in list(p.inputs) + list(p.outputs):
+                assert np.all(np.isfinite(np.asarray(var.range)))
+            for var, vp in zip(eng.structure.inputs, p.inputs):
+                for term, tp in zip(var.terms, vp.terms):
+                    tp = np.asarray(tp)
+                    # the FLL checker refuses unordered vertices; Bell widths/slopes > 0
+                    fuzzy._terms.check_params(term.kind, term.name, tp)
+                    if term.kind == "Bell":
+                        assert tp[1] > 0 and tp[2] > 0
+            assert all(np.all((np.asarray(w) >= 0) & (np.asarray(w) <= 1)) for w in p.weights)
+            # and it writes/reads back as FLL
+            fuzzy.load_fll(fuzzy.write_fll(eng, p))
+
+
+def test_loss_gradient_matches_finite_differences(dimmer):
+    rng = np.random.default_rng(1)
+    X = rng.uniform(0.02, 0.98, (200, 1))
+    y = fuzzy.evaluate(dimmer, X)
+    loss, space = fuzzy.make_loss(dimmer, X, y)
+    th = rng.uniform(-0.04, 0.04, space.size)
+    g = np.asarray(jax.jit(jax.grad(loss))(jnp.asarray(th)))
+    h = 1e-6
+    fd = np.array([(loss(th + h * e) - loss(th - h * e)) / (2 * h) for e in np.eye(space.size)])
+    np.testing.assert_allclose(g, fd, rtol=1e-4, atol=1e-8)
+    assert float(loss(np.zeros(space.size))) == 0.0  # the engine reproduces itself
+
+
+def test_mamdani_example_recovered_from_its_outputs(dimmer):
+    rng = np.random.default_rng(1)
+    space = fuzzy.param_space(dimmer)
+    pert = dimmer.replace(params=space.to_params(rng.uniform(-0.04, 0.04, space.size)))
+    X = rng.uniform(0.02, 0.98, (400, 1))
+    grid = np.linspace(X.min(), X.max(), 201)[:, None]  # outside the data no rule may fire
+    want = fuzzy.evaluate(dimmer, grid)
+    assert np.abs(fuzzy.evaluate(pert, grid) - want).max() > 0.02
+    res = fuzzy.fit(pert, X, fuzzy.evaluate(dimmer, X), steps=300, learning_rate=0.003,
+                    validation=0.15, patience=None, segment=300)
+    err = np.abs(fuzzy.evaluate(res.engine, grid) - want).max()
+    assert err <= 1e-3  # of the output range [0, 1]
+    assert res.history["train"].shape == (1, 300)
+    assert res.history["validation"][0, -1] < res.history["validation"][0, 0]
+
+
+def test_fpeaks_hybrid_fit_beats_matlab(tmp_path):
+    """fpeaks.fll: MATLAB's ANFIS model of peaks, grid RMSE 0.274 on 41 x 41 in [-3, 3]^2;
+    from its shape parameters perturbed by +-25 %, a short hybrid fit beats it."""
+    fl = pytest.importorskip("fuzzylite")
+    path = data_path("fuzzylite", "fuzzylite-main", "takagi-sugeno", "matlab", "fpeaks.fll")
+    eng = fuzzy.load_fll(path)
+    g = np.linspace(-3, 3, 41)
+    G = np.stack(np.meshgrid(g, g, indexing="ij"), -1).reshape(-1, 2)
+    z = _peaks(G[:, 0], G[:, 1])
+
+    def rmse(e):
+        return float(np.sqrt(np.mean((fuzzy.evaluate(e, G)[:, 0] - z) ** 2)))
+
+    assert abs(rmse(eng) - 0.274) < 5e-4
+    rng = np.random.default_rng(0)
+
+    def shake(vp):  # the shape parameters, not the heights
+        return vp._replace(terms=tuple(np.concatenate([t[:-1] * (1 + rng.uniform(
+            -0.25, 0.25, t.size - 1)), t[-1:]]) for t in map(np.asarray, vp.terms)))
+
+    pert = eng.replace(params=eng.params._replace(inputs=tuple(map(shake, eng.params.inputs))))
+    assert rmse(pert) > 1.0
+    X = rng.uniform(-3, 3, (300, 2))
+    res = fuzzy.fit(pert, X, _peaks(X[:, 0], X[:, 1]), steps=100, learning_rate=0.01,
+                    validation=0.15, segment=100)
+    assert rmse(res.engine) <= 0.274
+    # the FLL written back is read by pyfuzzylite with the same outputs
+    out = tmp_path / "fitted.fll"
+    fuzzy.write_fll(res.engine, path=out)
+    fe = fl.FllImporter().from_file(str(out))
+    back = fuzzy.load_fll(out, semantics="fuzzylite8")  # pyfuzzylite fires every rule
+    for x1, x2 in G[::97]:
+        fe.input_variable("in1").value, fe.input_variable("in2").value = x1, x2
+        fe.process()
+        want = float(np.asarray(fe.output_variable("out1").value).reshape(-1)[0])
+        got = float(fuzzy.evaluate(back, [[x1, x2]])[0, 0])
+        assert abs(got - want) < 1e-9 * max(1.0, abs(want))
+
+
+def test_mackey_glass_matches_an_independent_integrator():
+    x = fuzzy.mackey_glass(60)
+    # fine explicit Euler with the same history (x(t<0) = 0, x(0) = 1.2), tau = 17
+    dt, lag = 0.001, 17000
+    n = 60000
+    e = np.zeros(n + 1 + lag)
+    e[lag] = 1.2
+    for i in range(n):
+        xd = e[i]
+        e[lag + i + 1] = e[lag + i] + dt * (0.2 * xd / (1 + xd ** 10) - 0.1 * e[lag + i])
+    np.testing.assert_allclose(x, e[lag::1000], atol=1e-3)  # Euler: O(dt)
+    X, y = fuzzy.mackey_glass_pairs()
+    assert X.shape == (1000, 4) and y.shape == (1000,)
+    s = fuzzy.mackey_glass(1123)
+    np.testing.assert_array_equal(X[0], s[[100, 106, 112, 118]])
+    assert y[-1] == s[1123]
+
+
+def test_genfis_grid_partition():
+    rng = np.random.default_rng(0)
+    X = rng.uniform(-1, 3, (50, 2))
+    eng = fuzzy.genfis(X, X[:, 0] * X[:, 1], n_terms=(2, 3))
+    assert eng.n_rules == 6
+    lo, hi = X[:, 1].min(), X[:, 1].max()
+    mid = lo + (hi - lo) / 4  # halfway between the first two centres: both 0.5
+    terms = eng.params.inputs[1].terms
+    for t in terms[:2]:
+        assert float(fuzzy.membership("Bell", t, mid)) == pytest.approx(0.5)
+    assert fuzzy.param_space(eng).size == 2 * 3 + 3 * 3 + 6 * 3  # premises + consequents
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"steps": 0}, "steps"), ({"validation": 1.5}, "validation"), ({"batch_size": 10**6},
+                                                                    "batch_size"),
+    ({"trainable": ("nope",)}, "trainable"), ({"hybrid": True}, "hybrid"),
+    ({"learning_rate": float("nan")}, "learning_rate")])
+def test_fit_refuses_bad_arguments(dimmer, kwargs, match):
+    X = np.linspace(0.1, 0.9, 20)[:, None]
+    with pytest.raises(ValueError, match=match):
+        fuzzy.fit(dimmer, X, fuzzy.evaluate(dimmer, X), **kwargs)
+
+
+def test_fit_refuses_bad_data(dimmer):
+    X = np.linspace(0.1, 0.9, 20)[:, None]
+    with pytest.raises(ValueError, match="rows"):
+        fuzzy.fit(dimmer, X, np.zeros(19))
+    with pytest.raises(ValueError, match="finite"):
+        fuzzy.fit(dimmer, X, np.full(20, np.nan))
+    with pytest.raises(ValueError, match="shape"):
+        fuzzy.fit(dimmer, X, np.zeros((20, 2)))
+    with pytest.raises(ValueError, match="constant"):
+        fuzzy.genfis(np.ones((5, 1)), np.arange(5.0))
