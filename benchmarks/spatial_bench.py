@@ -34,6 +34,12 @@ Usage::
     python benchmarks/spatial_bench.py            # CPU, writes docs/benchmarks.md section spatial_bench:cpu
     python benchmarks/spatial_bench.py --quick    # smoke run, nothing written unless --out
     python benchmarks/spatial_bench.py --gpu      # GPU rows (section spatial_bench:gpu)
+    python benchmarks/spatial_bench.py --parts mot --peer-python /tmp/te/bin/python \
+        --trackeval /tmp/trackeval                # MOT evaluation speed (spatial_bench:mot)
+
+**mot**: ds_jax's MOT evaluation (CLEAR-MOT, IDF1, identity events, HOTA) of a 1,000-frame,
+50-object sequence (:func:`make_mot_sequence`) against py-motmetrics 1.4.0 and TrackEval,
+which run through ``benchmarks/mot_oracles.py`` in a NumPy < 1.24 environment.
 """
 
 from __future__ import annotations
@@ -957,6 +963,137 @@ def bench_yolo(args, ctx) -> tuple[list[dict], dict | None]:
 # ------------------------------------------------------------------------------ tables
 
 
+# ------------------------------------------------------------------ MOT evaluation speed
+
+MOT_FRAMES, MOT_OBJECTS = 1000, 50  # the issue's sequence: 1,000 frames, 50 objects
+
+
+def make_mot_sequence(folder: Path, n_frames: int = MOT_FRAMES, n_obj: int = MOT_OBJECTS,
+                      seed: int = 23) -> tuple[Path, Path]:
+    """Ground truth and a tracker's output as MOTChallenge files: ``n_obj`` people (40 × 90
+    px boxes) walking in straight lines over a 1920 × 1080 view for ``n_frames`` frames; the
+    tracker sees each with 4 px box noise, misses 10 %, changes the id of every seventh
+    person every 300 frames, and adds a false positive in 20 % of the frames."""
+    from ds_jax.spatial import write_mot
+
+    rng = np.random.default_rng(seed)
+    home = rng.uniform((0, 0), (1800, 980), (n_obj, 2))
+    vel = rng.normal(0, 0.3, (n_obj, 2))
+    gf, gi, gb, hf, hi, hb = [], [], [], [], [], []
+    size = np.array([40.0, 90.0])
+    for t in range(1, n_frames + 1):
+        pos = home + vel * t
+        for k in range(n_obj):
+            gf.append(t), gi.append(k + 1), gb.append((*pos[k], *size))
+            if rng.random() < 0.9:
+                hid = k + 1 + (1000 * (t // 300) if k % 7 == 0 else 0)
+                hf.append(t), hi.append(hid), hb.append((*(pos[k] + rng.normal(0, 4, 2)),
+                                                         *size))
+        if rng.random() < 0.2:
+            hf.append(t), hi.append(100_000 + t), hb.append((*rng.uniform(0, 1800, 2), *size))
+    folder.mkdir(parents=True, exist_ok=True)
+    gt, hyp = folder / "gt.txt", folder / "hyp.txt"
+    write_mot(gt, gf, gi, np.array(gb))
+    write_mot(hyp, hf, hi, np.array(hb))
+    return gt, hyp
+
+
+def _peer(cmd: list[str]) -> dict | None:
+    import subprocess
+
+    try:
+        p = subprocess.run(cmd, capture_output=True, text=True, timeout=900, check=False)
+    except (OSError, subprocess.TimeoutExpired) as e:
+        return {"error": str(e)[:200]}
+    if p.returncode != 0:
+        return {"error": (p.stderr.strip().splitlines() or ["failed"])[-1][:200]}
+    return json.loads(p.stdout)
+
+
+def bench_mot(args) -> tuple[list[dict], dict]:
+    """ds_jax's MOT evaluation of the 1,000-frame, 50-object sequence against py-motmetrics
+    1.4.0 and TrackEval (run by ``benchmarks/mot_oracles.py`` in a NumPy < 1.24
+    environment, ``--peer-python``; their times are measured inside their process, without
+    the interpreter's start)."""
+    import tempfile
+
+    from ds_jax.spatial import mot_metrics, read_mot
+
+    n = 100 if args.quick else MOT_FRAMES
+    rows, info = [], {"frames": n, "objects": MOT_OBJECTS}
+    with tempfile.TemporaryDirectory() as tmp:
+        gt_p, hyp_p = make_mot_sequence(Path(tmp), n)
+        t0 = time.perf_counter()
+        gt, hyp = read_mot(gt_p), read_mot(hyp_p)
+        t_read = time.perf_counter() - t0
+        info.update(gt_rows=int(gt.frame.size), hyp_rows=int(hyp.frame.size))
+        args_ = (gt.frame, gt.id, gt.box, hyp.frame, hyp.id, hyp.box)
+        res = {}
+        for label, kw in (("CLEAR-MOT, IDF1, identity events, HOTA", {}),
+                          ("CLEAR-MOT, IDF1, identity events (hota=False)", {"hota": False})):
+            times = []
+            for _ in range(args.repeats):
+                t0 = time.perf_counter()
+                res[label] = mot_metrics(*args_, **kw)
+                times.append(time.perf_counter() - t0)
+            rows.append({"tool": "ds_jax mot_metrics", "what": label,
+                         "best_s": min(times), "median_s": statistics.median(times)})
+        rows.append({"tool": "ds_jax read_mot", "what": "parse both files", "best_s": t_read,
+                     "median_s": t_read})
+        s = res["CLEAR-MOT, IDF1, identity events, HOTA"]
+        info["ds_jax"] = {k: s.as_dict()[k] for k in ("mota", "idf1", "num_switches",
+                                                       "num_transfer", "hota", "deta", "assa")}
+        oracles = str(ROOT / "benchmarks" / "mot_oracles.py")
+        if args.peer_python:
+            mm = _peer([args.peer_python, oracles, "motmetrics", str(gt_p), str(hyp_p),
+                        "--time", str(max(1, min(args.repeats, 3)))])
+            info["motmetrics"] = mm
+            if mm and "seconds" in mm:
+                rows.append({"tool": "py-motmetrics 1.4.0", "what": "CLEAR-MOT, IDF1, identity "
+                             "events (MOTAccumulator per frame + metrics.compute)",
+                             "best_s": mm["seconds"], "median_s": None})
+            if args.trackeval:
+                te = _peer([args.peer_python, oracles, "trackeval", "--trackeval",
+                            args.trackeval, f"SEQ:{gt_p}:{hyp_p}:{n}"])
+                info["trackeval"] = te
+                if te and "seconds" in te:
+                    rows.append({"tool": "TrackEval (12c8791)", "what": "HOTA + CLEAR "
+                                 "(MotChallenge2DBox, MOT15)", "best_s": te["seconds"],
+                                 "median_s": None})
+    ours = rows[0]["best_s"]
+    for r in rows:
+        r["ratio"] = r["best_s"] / ours
+    return rows, info
+
+
+def mot_table(rows, md: bool) -> str:
+    headers = ["tool", "what", "best", "median", "time ÷ ds_jax (all metrics)"]
+    body = [[r["tool"], r["what"], fmt_seconds(r["best_s"]),
+             fmt_seconds(r["median_s"]) if r["median_s"] is not None else "–",
+             f"{r['ratio']:.2f}×"] for r in rows]
+    return (markdown_table if md else plain_table)(headers, body)
+
+
+def mot_agreement(info) -> str:
+    d = info["ds_jax"]
+    out = [(f"ds_jax: MOTA {d['mota']:.6f}, IDF1 {d['idf1']:.6f}, switches "
+            f"{d['num_switches']}, transfers {d['num_transfer']}, HOTA {d['hota']:.6f}")]
+    mm = info.get("motmetrics")
+    if mm and "mota" in mm:
+        out.append(f"py-motmetrics: MOTA {mm['mota']:.6f}, IDF1 {mm['idf1']:.6f}, switches "
+                   f"{mm['num_switches']:.0f}, transfers {mm['num_transfer']:.0f}")
+    elif mm:
+        out.append(f"py-motmetrics not run: {mm.get('error')}")
+    te = info.get("trackeval")
+    if te and "SEQ" in te:
+        out.append(f"TrackEval: HOTA {te['SEQ']['hota']:.6f} (|Δ| "
+                   f"{abs(te['SEQ']['hota'] - d['hota']):.1e}), DetA {te['SEQ']['deta']:.6f}, "
+                   f"AssA {te['SEQ']['assa']:.6f}")
+    elif te:
+        out.append(f"TrackEval not run: {te.get('error')}")
+    return "; ".join(out)
+
+
 def _fps(x):
     if x is None or not math.isfinite(x):
         return "-"
@@ -1042,8 +1179,14 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=None, help="markdown file to update "
                     "(default docs/benchmarks.md unless --quick)")
     ap.add_argument("--json", type=Path, default=None, help="also write the rows as JSON")
-    ap.add_argument("--parts", default=None, help="comma list of pipeline,peers,yolo "
-                    "(default: all; --gpu: pipeline,yolo)")
+    ap.add_argument("--parts", default=None, help="comma list of pipeline,peers,yolo,mot "
+                    "(default: pipeline,peers,yolo; --gpu: pipeline,yolo; mot writes its own "
+                    "section spatial_bench:mot)")
+    ap.add_argument("--peer-python", default=None, metavar="PYTHON",
+                    help="mot: a Python with NumPy < 1.24, scipy, pandas and motmetrics==1.4.0 "
+                         "for the py-motmetrics (and TrackEval) peers")
+    ap.add_argument("--trackeval", default=None, metavar="DIR",
+                    help="mot: TrackEval's source folder (run with --peer-python)")
     ap.add_argument("--device-tag", default=None, help="machine description for the table")
     ap.add_argument("--data", type=Path, default=None,
                     help="shared data folder (default $DS_JAX_SHARED/data or ../shared/data)")
@@ -1110,6 +1253,13 @@ def main(argv=None) -> int:
                   f"intra-op threads {yinfo['intra_op_threads']})")
             print(yolo_table(yolo_rows, md=False))
             print(json.dumps({k: v for k, v in yinfo.items()}))
+    mot_rows, mot_info = [], {}
+    if "mot" in parts:
+        mot_rows, mot_info = bench_mot(args)
+        results["mot"], results["mot_info"] = mot_rows, mot_info
+        print(f"\nMOT evaluation, {mot_info['frames']} frames, {MOT_OBJECTS} objects")
+        print(mot_table(mot_rows, md=False))
+        print(mot_agreement(mot_info))
     load1 = os.getloadavg()
     results["load_end"] = load1
     if args.json:
@@ -1167,7 +1317,28 @@ def main(argv=None) -> int:
     elif yinfo and "skipped" in yinfo:
         md += [f"**YOLOv3-tiny end-to-end**: {yinfo['skipped']}.", ""]
     out = args.out or (None if args.quick else ROOT / "docs" / "benchmarks.md")
-    if out is not None:
+    if out is not None and mot_rows:
+        cmd_mot = ("python benchmarks/spatial_bench.py --parts mot"
+                   + (" --peer-python PYTHON" if args.peer_python else "")
+                   + (" --trackeval DIR" if args.trackeval else "")
+                   + (" --quick" if args.quick else ""))
+        write_markdown_section(out, "spatial_bench:mot", "\n".join([
+            "## MOT evaluation speed (`benchmarks/spatial_bench.py --parts mot`)", "",
+            (f"Machine: {tag}. Run {utc_now()}. Command: `{cmd_mot}` (PYTHON: a NumPy "
+             "1.23.5 environment with py-motmetrics 1.4.0, DIR: TrackEval at 12c8791; see "
+             "`benchmarks/mot_oracles.py`). Load average at the start "
+             f"{load0[0]:.1f}, at the end {load1[0]:.1f}."), "",
+            (f"Sequence: {mot_info['frames']} frames, {MOT_OBJECTS} people walking "
+             f"({mot_info['gt_rows']} ground-truth rows, {mot_info['hyp_rows']} tracker rows: "
+             "4 px box noise, 10 % misses, id changes, false positives; "
+             "`make_mot_sequence`), IoU ≥ 0.5. ds_jax times are the fastest of "
+             f"{args.repeats} calls from arrays (the files parsed once, row below); the "
+             "peers' are measured inside their process (py-motmetrics: fastest of up to 3, "
+             "from its own parsed rows; TrackEval: one run including its file loading). "
+             "Target: well under 1 s."), "", mot_table(mot_rows, md=True), "",
+            "Agreement: " + mot_agreement(mot_info) + ".", ""]))
+        print(f"\nwrote {out} (spatial_bench:mot)")
+    if out is not None and (pipe_rows or peer_rows or yolo_rows or yinfo):
         write_markdown_section(out, f"spatial_bench:{'gpu' if args.gpu else 'cpu'}",
                                "## DeepSpatial per-frame pipeline (`benchmarks/spatial_bench.py`)"
                                "\n\n" + "\n".join(md))

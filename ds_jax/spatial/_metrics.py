@@ -428,20 +428,21 @@ def _pair_distances(kind, g, h):
 
 
 def _small_frame_pairs(kind, gx, hx, g_by_f, h_by_f, max_d):
-    """Valid pairs ``{frame: (a, b, d)}`` of every frame with ``n * m <= DENSE_BLOCK`` under
-    a built-in distance, all pairs of many frames evaluated at once (chunks of about
-    DENSE_BLOCK pairs): the same pairs and distances as :func:`_frame_pairs`, without a
-    Python call per frame."""
-    sel = [(fr, ga, h_by_f[fr]) for fr, ga in g_by_f.items()
-           if fr in h_by_f and ga.size * h_by_f[fr].size <= DENSE_BLOCK]
+    """Valid pairs ``{frame: (a, b, d)}`` of every frame with ``n * m <= DENSE_BLOCK / 16``
+    under a built-in distance, all pairs of many frames evaluated at once (chunks of about
+    DENSE_BLOCK / 4 pairs, some 40 MB): the same pairs and distances as
+    :func:`_frame_pairs`, without a Python call per frame."""
     if kind == "callable" or gx.shape[1] == 0:
         return {}
+    sel = [(fr, ga, h_by_f[fr]) for fr, ga in g_by_f.items()
+           if fr in h_by_f and ga.size * h_by_f[fr].size <= DENSE_BLOCK // 16]
+    block = max(DENSE_BLOCK // 4, 1)
     out = {}
     sizes = np.array([ga.size * ha.size for _, ga, ha in sel], np.int64)
     ends = np.cumsum(sizes)
     i = 0
     while i < len(sel):
-        j = max(int(np.searchsorted(ends, ends[i] - sizes[i] + DENSE_BLOCK, "right")), i + 1)
+        j = max(int(np.searchsorted(ends, ends[i] - sizes[i] + block, "right")), i + 1)
         chunk = sel[i:j]
         n = np.array([c[1].size for c in chunk], np.int64)
         m = np.array([c[2].size for c in chunk], np.int64)
@@ -454,10 +455,10 @@ def _small_frame_pairs(kind, gx, hx, g_by_f, h_by_f, max_d):
         gr = np.concatenate([c[1] for c in chunk])[(np.cumsum(n) - n)[owner] + ia]
         hr = np.concatenate([c[2] for c in chunk])[(np.cumsum(m) - m)[owner] + ib]
         if kind == "iou":  # IoU > 0 needs overlap in x (max_d < 1): test that first
-            g, h = gx[gr], hx[hr]
+            g0, h0 = gx[gr, 0], hx[hr, 0]
             with np.errstate(invalid="ignore", over="ignore"):
-                pre = np.flatnonzero(np.minimum(g[:, 0] + g[:, 2], h[:, 0] + h[:, 2])
-                                     - np.maximum(g[:, 0], h[:, 0]) > 0)
+                pre = np.flatnonzero(np.minimum(g0 + gx[gr, 2], h0 + hx[hr, 2])
+                                     - np.maximum(g0, h0) > 0)
             owner, ia, ib, gr, hr = owner[pre], ia[pre], ib[pre], gr[pre], hr[pre]
         d = _pair_distances(kind, gx[gr], hx[hr])
         with np.errstate(invalid="ignore"):
