@@ -366,12 +366,19 @@ def _angle_pairs(R: np.ndarray, delta: float, tol: float) -> np.ndarray:
     n = len(R)
     flat = R.reshape(n, 9)
     rows = max(1, _BLOCK // max(n, 1))
+    # angle in [lo, hi] <=> cos(angle) = (tr R_iᵀR_j - 1)/2 in [cos hi, cos lo] (no arccos:
+    # one float block per step)
+    lo, hi = max(delta - tol, 0.0), delta + tol
+    c_max = math.cos(lo) if lo > 0 else np.inf
+    c_min = math.cos(hi) if hi < math.pi else -np.inf
     out, total = [], 0
     for i0 in range(0, n - 1, rows):
         i1 = min(n - 1, i0 + rows)
-        tr = flat[i0:i1] @ flat.T  # tr(R_iᵀ R_j)
-        ang = np.arccos(np.clip(0.5 * (tr - 1.0), -1.0, 1.0))
-        ok = (ang >= delta - tol) & (ang <= delta + tol)
+        c = flat[i0:i1] @ flat.T  # tr(R_iᵀ R_j)
+        c -= 1.0
+        c *= 0.5
+        ok = c <= c_max
+        ok &= c >= c_min
         ok &= np.arange(n)[None, :] > np.arange(i0, i1)[:, None]
         ii, jj = np.nonzero(ok)
         out.append(np.stack([ii + i0, jj], axis=1))

@@ -380,7 +380,7 @@ def test_rotation_angle_accuracy():
 
 def test_all_pairs_angle_memory_bounded():
     """3,000 poses: 4.5 million candidate pairs; the search works in blocks, so its peak
-    stays far below the 150 MB that one (N, N) pass of float64 temporaries would take."""
+    stays below the 72 MB of a single (N, N) float64 array."""
     n = 3000
     t = np.linspace(0, 20, n)
     P = _poses(np.zeros((n, 3)), np.stack([0.1 * np.sin(t), 0.05 * t, 0.02 * t], 1))
@@ -388,7 +388,7 @@ def test_all_pairs_angle_memory_bounded():
     pairs = rpe_pairs(P, 3.0, "d", all_pairs=True)
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
-    assert len(pairs) > 1000 and peak < 80e6, (len(pairs), peak)
+    assert len(pairs) > 1000 and peak < 50e6, (len(pairs), peak)
 
 
 def test_pair_cap_and_chunks(monkeypatch):
