@@ -63,6 +63,7 @@ TRACKERS = ("kalman", "syntax")
 EGO = {"on": "groundtruth", "off": "none"}
 LABEL = {"kalman": "ours (Kalman)", "syntax": "thesis matcher (ch.6)"}
 HORIZONS = (1.0, 3.0, 5.0)
+HOTA_D0 = 1.0  # [m] 3D HOTA: similarity max(0, 1 - d / HOTA_D0) of token and person positions
 _S = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])  # camera -> sensor
 
 
@@ -208,6 +209,7 @@ def score(records, cfg) -> dict:
     from ._prediction import anticipation
 
     gf, gi, gb, hf, hi, hb = [], [], [], [], [], []
+    g3, h3 = [], []  # (frame, id, x, y, z) in sensor axes, for HOTA in 3D
     verr, has_v = [], []
     vtok = []  # (frame, token index, velocity error): for the common-token comparison
     per_obj = {}  # gt id -> lists (alert, distance, predicted distance)
@@ -218,6 +220,7 @@ def score(records, cfg) -> dict:
         for g in gts:
             x0, y0, x1, y1 = g["box"]
             gf.append(f), gi.append(g["id"] + 1), gb.append((x0, y0, x1 - x0, y1 - y0))
+            g3.append((f, g["id"] + 1, *g["center_sensor"]))
         idx = [j for j, t in enumerate(r["tokens"]) if t.get("id") is not None]
         toks = [r["tokens"][j] for j in idx]
         for t in r["tokens"]:
@@ -231,6 +234,8 @@ def score(records, cfg) -> dict:
             seen.add((f, t["id"]))
             x0, y0, x1, y1 = t["box"]
             hf.append(f), hi.append(t["id"]), hb.append((x0, y0, x1 - x0, y1 - y0))
+            if t.get("position_sensor") is not None:
+                h3.append((f, t["id"], *t["position_sensor"]))
         if gts and toks:
             iou = _iou([t["box"] for t in toks], [g["box"] for g in gts])
             rows, cols = linear_sum_assignment(-iou)
@@ -253,6 +258,9 @@ def score(records, cfg) -> dict:
     s = mot_metrics(gf, gi, np.asarray(gb, float), hf or [0], hi or [0],
                     hb_arr if hf else np.zeros((1, 4)), distance="iou", threshold=cfg["iou"]) \
         if hf else None
+    g3, h3 = np.asarray(g3, float).reshape(-1, 5), np.asarray(h3, float).reshape(-1, 5)
+    s3 = mot_metrics(g3[:, 0], g3[:, 1], g3[:, 2:], h3[:, 0], h3[:, 1], h3[:, 2:],
+                     distance="euclidean", threshold=HOTA_D0)
     duration = records[-1]["time"] - records[0]["time"] + 1.0 / cfg["fps"]
     antic = []
     for rows in per_obj.values():
@@ -265,6 +273,7 @@ def score(records, cfg) -> dict:
     return {
         "mota": float(s.mota) if s else -1.0, "idf1": float(s.idf1) if s else 0.0,
         "switches": int(s.num_switches) if s else 0,
+        "hota3d": float(s3.hota), "deta3d": float(s3.deta), "assa3d": float(s3.assa),
         "vel_err": float(np.mean(verr)) if verr else float("nan"), "n_vel": len(verr),
         "no_velocity_pct": 100 * tokens_without_velocity(np.array(has_v)) if has_v
         else float("nan"),
@@ -332,8 +341,9 @@ def batch(folder, cfg, progress=True):
                 r.pop("vel_tokens", None)
             return res
         t0 = time.perf_counter()
-        # "v": 2 = with the common-token velocity errors (older caches are recomputed)
-        out.append(_cached(folder, f"scene_{i:04d}", {"cfg": cfg, "i": i, "v": 2}, compute))
+        # "v": 2 = with the common-token velocity errors, 3 = with HOTA in 3D (older caches
+        # are recomputed)
+        out.append(_cached(folder, f"scene_{i:04d}", {"cfg": cfg, "i": i, "v": 3}, compute))
         if progress:
             print(f"[spatial] scene {i + 1}/{cfg['n_scenes']} {time.perf_counter() - t0:.1f}s",
                   flush=True)
@@ -503,12 +513,12 @@ def summarise(scenes) -> dict:
     for key in scenes[0]:
         runs = [s[key] for s in scenes]
         out[key] = {q: mean_ci([r.get(q, float("nan")) for r in runs]) for q in
-                    ("mota", "idf1", "vel_err", "vel_err_common", "no_velocity_pct",
-                     "tokens_per_s")}
+                    ("mota", "idf1", "hota3d", "deta3d", "assa3d", "vel_err",
+                     "vel_err_common", "no_velocity_pct", "tokens_per_s")}
         out[key]["anticipation"] = [a for r in runs for a in r["anticipation"]]
     # paired differences ours - thesis
     for comp in EGO:
-        for q in ("mota", "idf1", "vel_err", "vel_err_common"):
+        for q in ("mota", "idf1", "hota3d", "vel_err", "vel_err_common"):
             d = [s[f"kalman_{comp}"].get(q, float("nan"))
                  - s[f"syntax_{comp}"].get(q, float("nan")) for s in scenes]
             d = [x for x in d if math.isfinite(x)]
@@ -595,14 +605,20 @@ def spatial_study(outdir, quick: bool = False, progress: bool = True):
           f"moving robot; detector: miss {cfg['detector']['miss_rate']}, "
           f"{cfg['detector']['fp_rate']} false positives/frame, box noise "
           f"{cfg['detector']['box_noise_px']} px; depth noise {cfg['depth_rel_std']:.0%}. "
-          f"Means with 95 % intervals over scenes; MOTA/IDF1 on boxes at IoU ≥ {cfg['iou']}."),
-          "", ("| tracker | egomotion | MOTA | IDF1 | velocity error [m/s] | velocity error, "
+          f"Means with 95 % intervals over scenes; MOTA/IDF1 on boxes at IoU ≥ {cfg['iou']}; "
+          "HOTA (Luiten et al. 2021, TrackEval's definitions, mean over α = 0.05 … 0.95) in "
+          "3D on the token positions against the people's centres in sensor axes, "
+          f"similarity max(0, 1 − d / {HOTA_D0:g} m), with its detection (DetA) and "
+          "association (AssA) parts."),
+          "", ("| tracker | egomotion | MOTA | IDF1 | HOTA (3D) | DetA (3D) | AssA (3D) | "
+          "velocity error [m/s] | velocity error, "
           "tokens both give a velocity [m/s] | tokens w/o velocity [%] | tokens/s |"),
-          "|---|---|---|---|---|---|---|---|"]
+          "|---|---|---|---|---|---|---|---|---|---|---|"]
     for kind in TRACKERS:
         for comp in EGO:
             s = summ[f"{kind}_{comp}"]
             md.append(f"| {LABEL[kind]} | {comp} | {_fmt(s['mota'])} | {_fmt(s['idf1'])} | "
+                      f"{_fmt(s['hota3d'])} | {_fmt(s['deta3d'])} | {_fmt(s['assa3d'])} | "
                       f"{_fmt(s['vel_err'])} | {_fmt(s['vel_err_common'])} | "
                       f"{_fmt(s['no_velocity_pct'], 2)} | {_fmt(s['tokens_per_s'], 2)} |")
     md += ["", ("Each tracker's own velocity error averages over the tokens it gives a "
@@ -613,7 +629,8 @@ def spatial_study(outdir, quick: bool = False, progress: bool = True):
     md += ["", "Paired differences ours − thesis matcher (95 % intervals):", ""]
     for comp in EGO:
         md.append(f"* egomotion {comp}: ΔMOTA {_fmt(summ[f'diff_{comp}_mota'])}, "
-                  f"ΔIDF1 {_fmt(summ[f'diff_{comp}_idf1'])}, Δvelocity error "
+                  f"ΔIDF1 {_fmt(summ[f'diff_{comp}_idf1'])}, "
+                  f"ΔHOTA (3D) {_fmt(summ[f'diff_{comp}_hota3d'])}, Δvelocity error "
                   f"{_fmt(summ[f'diff_{comp}_vel_err'])} m/s (own tokens), "
                   f"{_fmt(summ[f'diff_{comp}_vel_err_common'])} m/s (common tokens)")
     md += ["", "![MOT bars](spatial/mot_bars.png)", "",
@@ -659,6 +676,10 @@ def spatial_study(outdir, quick: bool = False, progress: bool = True):
          f"{ours['mota'][0]:.3f} vs {th['mota'][0]:.3f}", f"{n} scenes"),
         ("IDF1 ours vs thesis matcher (ego on)", "–",
          f"{ours['idf1'][0]:.3f} vs {th['idf1'][0]:.3f}", f"{n} scenes"),
+        ("HOTA (3D) ours vs thesis matcher (ego on)", "–",
+         f"{ours['hota3d'][0]:.3f} vs {th['hota3d'][0]:.3f}",
+         f"{n} scenes; TrackEval's HOTA on 3D positions, similarity max(0, 1 − d / "
+         f"{HOTA_D0:g} m)"),
         ("velocity error ours vs thesis (ego on/off)", "–",
          (f"{ours['vel_err'][0]:.3f} vs {th['vel_err'][0]:.3f} / "
          f"{summ['kalman_off']['vel_err'][0]:.3f} vs {summ['syntax_off']['vel_err'][0]:.3f}"

@@ -43,6 +43,8 @@ def test_tracker_vs_matcher_present(study):
     q = [r[0] for r in rows]
     assert any("MOTA ours vs thesis" in x for x in q)
     assert any("IDF1 ours vs thesis" in x for x in q)
+    assert any("HOTA (3D) ours vs thesis" in x for x in q)
+    assert "| HOTA (3D) | DetA (3D) | AssA (3D) |" in md
     assert any("velocity error ours vs thesis" in x for x in q)
     for label in ("ours (Kalman) | on", "ours (Kalman) | off", "thesis matcher (ch.6) | on",
                   "thesis matcher (ch.6) | off"):
@@ -54,6 +56,8 @@ def test_tracker_vs_matcher_present(study):
                   for k in ("MOTA ours vs thesis matcher (ego on)",
                             "IDF1 ours vs thesis matcher (ego on)"))
     assert all(v <= 1.0 for v in mota + idf1) and all(0.0 <= v for v in idf1)
+    hota = _numbers({r[0]: r[2] for r in rows}["HOTA (3D) ours vs thesis matcher (ego on)"])
+    assert len(hota) == 2 and all(0.0 <= v <= 1.0 for v in hota)
 
 
 def test_cache_reused(study, monkeypatch):
