@@ -29,6 +29,7 @@ from ._engine import DEFUZZIFIERS, State
 from ._errors import FllError
 from ._explain import Explanation, OutputSets, RuleActivation, explain
 from ._expr import Expression, parse_expression
+from ._fcl import load_fcl, write_fcl
 from ._fit import (
     TRAINABLE,
     FitResult,
@@ -81,6 +82,7 @@ __all__ = [
     "fit",
     "genfis",
     "init_state",
+    "load_fcl",
     "load_fll",
     "mackey_glass",
     "mackey_glass_pairs",
@@ -92,5 +94,6 @@ __all__ = [
     "param_space",
     "parse_expression",
     "read_fld",
+    "write_fcl",
     "write_fll",
 ]
