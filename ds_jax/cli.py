@@ -5,6 +5,7 @@
     ds-jax fuzzy eval ENGINE.fll --inputs 0.3,0.5 [--inputs ...] [--out FILE.fld]
     ds-jax fuzzy eval ENGINE.fll --inputs-file DATA.fld
     ds-jax fuzzy plot ENGINE.fll --out DIR
+    ds-jax fuzzy explain ENGINE.fll --inputs 0.3,0.5 [--fired]
     ds-jax reproduce [--out DIR] [--full] [--only fuzzy_controllers,tank,distil,fleet,spatial]
     ds-jax fleet fly --course thesis|random --mode mjx|kinematic --out DIR [...]
     ds-jax fleet sweep --out DIR --axis NAME=V1,V2,... [--courses B] [...]
@@ -82,6 +83,19 @@ def _parser() -> argparse.ArgumentParser:
                          "rules to the first (fuzzylite 5-7) or the last (pyfuzzylite 8)")
     ev.add_argument("--out", metavar="FILE",
                     help="also write inputs and outputs as an .fld file (full precision)")
+
+    xp = fsub.add_parser("explain", help="which rules fired for one input, and how much",
+                         description="Evaluate ENGINE.fll at one input row and print, per "
+                                     "rule, its activation degree, whether it fired and its "
+                                     "share of each output (ds_jax.fuzzy.explain).")
+    xp.add_argument("engine", metavar="ENGINE.fll", help="fuzzylite engine file")
+    xp.add_argument("--inputs", required=True, metavar="X1,X2,...",
+                    help="the input row, values in the engine's input order")
+    xp.add_argument("--fired", action="store_true", help="list only the rules that fired")
+    xp.add_argument("--resolution", type=positive_int, default=100, metavar="N",
+                    help="as for eval (default: %(default)s)")
+    xp.add_argument("--duplicate-terms", choices=("error", "first", "last"), default="error",
+                    help="as for eval (default: %(default)s)")
 
     pl = fsub.add_parser("plot", help="plot membership functions and control surfaces",
                          description="Write ENGINE's membership functions and, per output, "
@@ -289,6 +303,18 @@ def _cmd_eval(args) -> int:
     return 0
 
 
+def _cmd_explain(args) -> int:
+    import jax
+
+    from .fuzzy import explain
+
+    jax.config.update("jax_enable_x64", True)
+    engine = _load(args.engine, args.resolution, args.duplicate_terms)
+    row = _parse_row(args.inputs, len(engine.input_names), 1)
+    print(explain(engine, row).table(fired_only=args.fired))
+    return 0
+
+
 def _cmd_plot(args) -> int:
     import jax
 
@@ -340,7 +366,8 @@ def main(argv: list[str] | None = None) -> int:
 
     handler = {"reproduce": _cmd_reproduce}.get(args.command)
     if args.command == "fuzzy":
-        handler = {"eval": _cmd_eval, "plot": _cmd_plot}[args.fuzzy_command]
+        handler = {"eval": _cmd_eval, "plot": _cmd_plot,
+                   "explain": _cmd_explain}[args.fuzzy_command]
     elif args.command in ("distil", "export"):
         handler = args.distil_handler
     elif args.command == "fleet":

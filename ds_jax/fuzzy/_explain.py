@@ -176,8 +176,7 @@ def explain(engine: Engine, x, params: EngineParams | None = None) -> Explanatio
             shares.setdefault(key, {})
             share = dk / total if total > 0 else 0.0
             shares[key][var.name] = shares[key].get(var.name, 0.0) + share
-        sets[var.name] = _output_sets(engine, P, o, var, y[o], owners, terms, d, impls, xj,
-                                      dt)
+        sets[var.name] = _output_sets(engine, P, o, var, y, owners, terms, d, impls, xj, dt)
     rules = []
     for bi, b in enumerate(S.blocks):
         for r, rule in enumerate(b.rules):
@@ -194,7 +193,8 @@ def _cast(params, dt):
     return jax.tree.map(lambda a: jnp.asarray(a, dt), params)
 
 
-def _output_sets(engine, P, o, var, value, owners, terms, d, impls, xj, dt) -> OutputSets:
+def _output_sets(engine, P, o, var, y_all, owners, terms, d, impls, xj, dt) -> OutputSets:
+    value = y_all[o]
     op = P.outputs[o]
     lo, hi = float(op.range[0]), float(op.range[1])
     names = tuple(var.terms[t].name for t in terms)
@@ -223,6 +223,7 @@ def _output_sets(engine, P, o, var, value, owners, terms, d, impls, xj, dt) -> O
         n_in = len(S.inputs)
         xin = [xj[i] for i in range(n_in)]
         env = {v.name: xin[i] for i, v in enumerate(S.inputs)}
+        env.update({v.name: jnp.asarray(yo, dt) for v, yo in zip(S.outputs, y_all)})
         zs = []
         for t, dk in zip(terms, d):
             term, p = var.terms[t], op.terms[t]
