@@ -29,7 +29,7 @@ from ._engine import DEFUZZIFIERS, State
 from ._errors import FllError
 from ._explain import Explanation, OutputSets, RuleActivation, explain
 from ._expr import Expression, parse_expression
-from ._fcl import load_fcl, write_fcl
+from ._fis import load_fis, write_fis
 from ._fit import (
     TRAINABLE,
     FitResult,
@@ -41,6 +41,7 @@ from ._fit import (
     make_loss,
     param_space,
 )
+from ._load import load, save
 from ._norms import HEDGES, SNORMS, TNORMS
 from ._ops import MACHEPS
 from ._structure import (
@@ -82,7 +83,8 @@ __all__ = [
     "fit",
     "genfis",
     "init_state",
-    "load_fcl",
+    "load",
+    "load_fis",
     "load_fll",
     "mackey_glass",
     "mackey_glass_pairs",
@@ -94,6 +96,7 @@ __all__ = [
     "param_space",
     "parse_expression",
     "read_fld",
-    "write_fcl",
+    "save",
+    "write_fis",
     "write_fll",
 ]

@@ -1,0 +1,75 @@
+"""``load`` and ``save``: an engine file of any supported format, chosen by its suffix."""
+
+from __future__ import annotations
+
+import os
+import pathlib
+
+FORMATS = {".fll": "fuzzylite Language", ".fis": "MATLAB Fuzzy Logic Toolbox",
+           ".fcl": "IEC 61131-7 Fuzzy Control Language"}
+
+
+def _suffix(path, what: str) -> str:
+    if not isinstance(path, str | os.PathLike):
+        raise TypeError(f"{what} must be a str or os.PathLike path, got "
+                        f"{type(path).__name__}")
+    suffix = pathlib.Path(os.fspath(path)).suffix.lower()
+    if suffix not in FORMATS:
+        raise ValueError(f"{what} {os.fspath(path)!r}: unknown engine format "
+                         f"{suffix or '(no suffix)'!r}; expected one of {list(FORMATS)}")
+    return suffix
+
+
+def _loader(suffix):
+    if suffix == ".fll":
+        from ._api import load_fll
+
+        return load_fll
+    if suffix == ".fis":
+        from ._fis import load_fis
+
+        return load_fis
+    from ._fcl import load_fcl
+
+    return load_fcl
+
+
+def _writer(suffix):
+    if suffix == ".fll":
+        from ._api import write_fll
+
+        return write_fll
+    if suffix == ".fis":
+        from ._fis import write_fis
+
+        return write_fis
+    from ._fcl import write_fcl
+
+    return write_fcl
+
+
+def load(path, **kwargs):
+    """Loads the engine file ``path``, its format chosen by the suffix (case ignored):
+    ``.fll`` (:func:`load_fll`), ``.fis`` (:func:`load_fis`), ``.fcl`` (:func:`load_fcl`).
+
+    ``kwargs`` go to that reader (``semantics=`` is common to all three;
+    ``default_resolution=`` and ``duplicate_terms=`` to each as it defines them).
+
+    Raises:
+        ValueError: an unknown suffix (the known ones listed); the reader's errors
+            (``FllError``, a ValueError, naming the file, line and token).
+        TypeError: ``path`` is not a str or os.PathLike, or a keyword the reader lacks.
+    """
+    return _loader(_suffix(path, "path"))(pathlib.Path(os.fspath(path)), **kwargs)
+
+
+def save(engine, path, params=None) -> str:
+    """Writes ``engine`` to ``path`` in the format of its suffix (``.fll``, ``.fis``,
+    ``.fcl``), atomically; returns the text. A ValueError names what the format cannot
+    hold (nothing is written then)."""
+    from .._util import atomic_text
+
+    writer = _writer(_suffix(path, "path"))
+    text = writer(engine) if params is None else writer(engine, params)
+    atomic_text(path, text)
+    return text
