@@ -263,9 +263,9 @@ def main(argv=None) -> int:
             (f"Machine: {tag}. Edge venv: only numpy {package_version('numpy')}, onnxruntime "
              f"{package_version('onnxruntime')} and ds_jax_edge (`python -m ds_jax.edge`); "
              f"JAX peer jax {package_version('jax')}, float32. Run {utc_now()}; {load}."), "",
-            (f"Models: {n_rows:,} uniform rows over the input ranges, best of the edge CLI's "
-             f"`--repeat {repeat}` (one session, one call per repeat, CSV/NPY reading not "
-             "timed) and of 3 jitted JAX calls. Errors against the JAX path; FP16 copies are "
+            (f"Models: {n_rows:,} uniform rows over the input ranges; edge CLI: the mean of "
+             f"`--repeat {repeat}` calls of one session (after a warm-up call; NPY reading "
+             "not timed); JAX: the best of 3 jitted calls. Errors against the JAX path; FP16 copies are "
              "refused at export when any output misses 4e-3 of its range "
              "(`edge.FP16_BOUND`)."), "", a, "",
             (f"DeepSpatial: {n_frames} frames (the Kinect frame of five people, 640x480, as "

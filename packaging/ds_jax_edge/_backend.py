@@ -18,8 +18,8 @@ import zipfile
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 NAME = "ds_jax_edge"
 REQUIRES_PYTHON = ">=3.8"
-REQUIRES = ["numpy>=1.21.6"]
-EXTRAS = {"cpu": ["onnxruntime>=1.10"], "gpu": ["onnxruntime-gpu>=1.10"]}
+REQUIRES = ["numpy>=1.23"]  # tested: 1.23.5 and 2.4.6
+EXTRAS = {"cpu": ["onnxruntime>=1.13"], "gpu": ["onnxruntime-gpu>=1.13"]}  # opset 17
 RUNTIME_FILES = (
     "ds_jax/__init__.py",
     "ds_jax/_util.py",
