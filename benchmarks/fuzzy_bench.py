@@ -725,6 +725,51 @@ def _sweep(jax, jnp, np_, f, params, eng, model, X, sweep, dtype, dtype_name, ch
     result["rows"].append(make_row(BENCH_ID, "ds_jax", f"param sweep {n_sets} sets x {n_in} in",
                                    dtype_name, n_sets * n_in, timing,
                                    (note + "; " if note else "") + f"params x(1+{SWEEP_EPS}U)"))
+    _sweep_batched(jax, jnp, np_, eng, stacked, xj, n_sets, n_in, dtype_name, repeats, result,
+                   holder["y"])
+
+
+def _sweep_batched(jax, jnp, np_, eng, stacked, xj, n_sets, n_in, dtype_name, repeats, result,
+                   y_ref):
+    """The same sweep as ``jax.vmap(make_batched_inference(eng), (0, None))`` (the batch
+    stays the minor axis), beside the batch path on the same number of rows (one
+    parameter set, the inputs tiled): the issue-22 target is >= 50 % of its rate."""
+    from ds_jax import fuzzy
+
+    if not hasattr(fuzzy, "make_batched_inference"):
+        return
+    g = fuzzy.make_batched_inference(eng)
+    sweep_fn = jax.jit(jax.vmap(g, in_axes=(0, None)))
+    params0 = jax.tree.map(lambda a: a[0], stacked)
+    x_all = jnp.tile(xj, (n_sets, 1))
+    holder = {}
+
+    def call_sweep(_i):
+        holder["y"] = sweep_fn(stacked, xj).block_until_ready()
+
+    def call_batch(_i):
+        g(params0, x_all).block_until_ready()
+
+    t_sweep = time_repeated(call_sweep, repeats)
+    t_batch = time_repeated(call_batch, repeats)
+    y = np_.asarray(holder["y"], dtype=np_.float64)
+    ref = np_.asarray(y_ref, dtype=np_.float64).reshape(y.shape)
+    result["checks"]["sweep_batched"] = {
+        "max_abs_vs_vmap_vmap": float(np_.nanmax(np_.abs(y - ref))),
+        "rate_ratio_vs_batch": None}
+    n = n_sets * n_in
+    row_s = make_row(BENCH_ID, "ds_jax", f"param sweep {n_sets} sets x {n_in} in, "
+                     "vmap(make_batched_inference)", dtype_name, n, t_sweep,
+                     "batch-minor inside, sets vmapped")
+    row_b = make_row(BENCH_ID, "ds_jax", f"batch path, {n} rows (sweep's peer)", dtype_name, n,
+                     t_batch, "make_batched_inference, one parameter set")
+    try:
+        ratio = row_s["throughput"] / row_b["throughput"]
+        result["checks"]["sweep_batched"]["rate_ratio_vs_batch"] = ratio
+        row_s["note"] += f"; {100 * ratio:.0f} % of the batch path's rate (target >= 50 %)"
+    except (KeyError, TypeError, ZeroDivisionError):
+        pass
+    result["rows"] += [row_s, row_b]
 
 
 # ============================================================================================
