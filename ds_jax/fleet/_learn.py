@@ -1004,8 +1004,8 @@ def learn(out, config: LearnConfig = LearnConfig(), setup=None, base="tuned",
                                population_fitness=jnp.asarray(fit, dtype))
                 else:
                     t2 = time.perf_counter()
-                    th, adam, loss, gnorm, bad = grad_step(state["theta"], state["adam"],
-                                                           jnp.asarray(tr, jnp.int32))
+                    th, adam, loss, gnorm, bad = jax.block_until_ready(grad_step(
+                        state["theta"], state["adam"], jnp.asarray(tr, jnp.int32)))
                     grad_s = time.perf_counter() - t2
                     rec.update(loss=float(loss), grad_norm=float(gnorm),
                                nonfinite_grad_entries=int(bad), grad_s=grad_s,
