@@ -138,8 +138,11 @@ def run_folder(folder, pipeline, out_jsonl=None, *, depth_scale: float = TUM_DEP
         t0 = _time.perf_counter()
         _, tok, trk, pred = pipeline.frame(rgb, depth, t)
         busy += _time.perf_counter() - t0
-        rec = frame_record(i, t, str(rgb_path.relative_to(folder)), names, tok, trk, pred,
-                           pipeline.horizons)
+        try:
+            rgb_name = str(rgb_path.relative_to(folder))
+        except ValueError:  # an absolute path in rgb.txt
+            rgb_name = str(rgb_path)
+        rec = frame_record(i, t, rgb_name, names, tok, trk, pred, pipeline.horizons)
         n_tok += len(rec["tokens"])
         n_trk += len(rec["tracks"])
         n_alert += int(rec["stop"])

@@ -66,6 +66,11 @@ def make_venv(dest) -> pathlib.Path:
         RuntimeError: venv creation or pip failed (its output in the message).
     """
     dest = pathlib.Path(dest)
+    from importlib.metadata import version
+
+    pip = tuple(int(v) for v in version("pip").split(".")[:2] if v.isdigit())
+    if pip < (22, 3):
+        raise Unavailable(f"pip >= 22.3 is needed (pip install --python), this is {pip}")
     house = wheelhouse()
     with tempfile.TemporaryDirectory() as tmp:
         whl = build_wheel(tmp)

@@ -154,6 +154,8 @@ def test_models_through_the_edge_cli_match_jax(venv, exported, tmp_path):
     from ds_jax import edge
 
     models, fp16 = exported
+    r = _edge(venv, "info", fp16["fuzzy_leader_position"])
+    assert "precision float16" in r.stdout and "input de [0.0, 20.0]" in r.stdout
     for name, (path, x, want, man) in models.items():
         width = np.array([v.max - v.min for v in man.outputs])
         inp = tmp_path / f"{name}.csv"
