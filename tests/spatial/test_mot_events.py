@@ -359,3 +359,30 @@ def test_bad_options():
         write_mot_events("x.csv", [])
     s = mot_metrics([1], [1], [[0.0]], [1], [1], [[0.0]], distance="euclidean", threshold=1)
     assert s.events is None and s.num_transfer == 0
+
+
+def test_fast_reader_equals_the_line_reader(monkeypatch):
+    # read_mot parses plain files with NumPy's C reader and anything else line by line; on
+    # random rows with awkward tokens the fast path, where it answers, gives the line
+    # reader's MOTData exactly (the reference here), and leaves the rest to it
+    from ds_jax.spatial import _metrics
+
+    toks = ["1", "-1", "0", "3.5", "1e3", "007", "+4", " 5", "1.", ".5", "9007199254740993",
+            "9007199254740991", "nan", "inf", "1_0", "", "1e-400", "-0", "4.9e-324"]
+    rng = np.random.default_rng(0)
+    answered = 0
+    for _ in range(400):
+        ncol = int(rng.integers(5, 12))
+        lines = [",".join(toks[int(rng.integers(len(toks)))] if rng.random() < 0.3
+                          else str(int(rng.integers(1, 9))) for _ in range(ncol))
+                 for _ in range(int(rng.integers(1, 5)))]
+        fast = _metrics._read_mot_fast(lines)
+        if fast is None:
+            continue
+        answered += 1
+        with monkeypatch.context() as m:
+            m.setattr(_metrics, "_read_mot_fast", lambda lines: None)
+            slow = read_mot("\n".join(lines) + "\n")
+        for a, b in zip(fast, slow, strict=True):
+            assert np.array_equal(a, b, equal_nan=True), lines
+    assert answered > 20
