@@ -440,6 +440,48 @@ def _safe(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", name)
 
 
+# --------------------------------------------------------------------------- activation
+
+def plot_activation(engine: Engine, x, path, params: EngineParams | None = None
+                    ) -> pathlib.Path:
+    """Draws what each output was computed from at input ``x`` (:func:`explain`): the
+    activated set of every fired rule and their aggregate (filled) on the defuzzifier's
+    grid, the value as a vertical line; for weighted defuzzifiers a stem per activation
+    at its value ``z`` with its degree as height. One panel per enabled output."""
+    from ._explain import explain
+
+    ex = explain(engine, x, params)
+    outs = list(ex.sets.values())
+    fig = _figure(7.0, 2.8 * max(1, len(outs)))
+    for k, s in enumerate(outs):
+        ax = fig.add_subplot(max(1, len(outs)), 1, k + 1)
+        fired = [i for i, d in enumerate(s.degrees) if d > 0]
+        if s.aggregated is not None:
+            for j, i in enumerate(fired):
+                b, r = s.rules[i]
+                ax.plot(s.grid, s.activated[i], lw=1.2, color=f"C{j % 10}",
+                        label=f"rule {b}.{r} → {s.terms[i]} ({s.degrees[i]:.3g})")
+            ax.fill_between(s.grid, s.aggregated, color="0.5", alpha=0.35, label="aggregated")
+        elif s.z is not None:
+            for j, i in enumerate(fired):
+                b, r = s.rules[i]
+                ax.vlines(s.z[i], 0.0, s.degrees[i], colors=f"C{j % 10}", lw=2.0)
+                ax.plot([s.z[i]], [s.degrees[i]], "o", color=f"C{j % 10}",
+                        label=f"rule {b}.{r}: z = {s.z[i]:.3g} ({s.degrees[i]:.3g})")
+        if math.isfinite(s.value):
+            ax.axvline(s.value, color="k", lw=1.5, ls="--", label=f"{s.name} = {s.value:.4g}")
+        ax.set_ylim(-0.03, 1.08)
+        ax.set_ylabel("membership μ")
+        ax.set_title(f"output {s.name} ({s.defuzzifier})", fontsize=11)
+        ax.grid(True, alpha=0.3)
+        if len(fired) <= 12:
+            ax.legend(fontsize=7, loc="best", framealpha=0.85)
+    ins = ", ".join(f"{k} = {v:g}" for k, v in ex.inputs.items())
+    fig.suptitle(f"{engine.name}: {ins}", fontsize=10)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
 def plot_engine(engine: Engine, outdir, stem: str, n: int = 41,
                 params: EngineParams | None = None) -> list[pathlib.Path]:
     """Terms PNG plus a surface (or curve) per output and per input pair its rules read.

@@ -69,3 +69,12 @@ def test_cli_explain(capsys):
     with pytest.raises(SystemExit) as e:
         main(["fuzzy", "explain", str(path), "--inputs", "0.3,0.4"])
     assert e.value.code == 2
+
+
+def test_cli_plot_inputs_draws_the_activated_sets(tmp_path):
+    from ds_jax.cli import main
+
+    path = data_path("fuzzylite", "fuzzylite-6.0", "takagi-sugeno", "SimpleDimmer.fll")
+    assert main(["fuzzy", "plot", str(path), "--out", str(tmp_path), "--inputs", "0.3"]) == 0
+    png = tmp_path / "SimpleDimmer_activation.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
