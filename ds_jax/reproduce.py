@@ -99,6 +99,11 @@ STUDIES: list[Study] = [
 #: Cells of the ds_jax column that mean "no value" (a study must never leave one).
 EMPTY_CELLS = ("", "-", "–", "—", "nan", "none", "n/a")
 
+#: Relative difference from the thesis's number beyond which a headline row must say why
+#: in its note (thesis 0: any difference; a bound "≤ x": exceeding it).
+#: ``tests/test_report_notes.py`` checks every study's rows against it.
+TOLERANCE = 0.05
+
 
 def check_rows(name: str, rows) -> list[tuple[str, str, str, str]]:
     """The headline rows of study ``name`` as 4-tuples of strings.
@@ -152,7 +157,10 @@ def _header(quick: bool, results) -> str:
          "see README.md for what `--full` changes"),
         (f"- ds_jax {__version__}, jax {jax.__version__} ({jax.default_backend()}, "
          f"x64 {'on' if jax.config.jax_enable_x64 else 'off'}), numpy {np.__version__}, "
-         f"Python {platform.python_version()}\n"),
+         f"Python {platform.python_version()}"),
+        ("- times inside the sections (compilation, training, per-voxel and per-frame "
+         "times) are those of the run that computed each part; a rerun that reuses the "
+         "cached parts repeats them, and the table's time is this run's\n"),
         "| study | status | time |",
         "|---|---|---|",
     ]

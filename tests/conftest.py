@@ -75,13 +75,44 @@ def spatial_tiny_dir(tmp_path_factory):
     return out
 
 
+#: Studies whose tiny report run starts from a session run above.
+SHARED_RUNS = {"tank": "tank_quick_dir", "spatial": "spatial_tiny_dir"}
+
+
+@pytest.fixture(scope="session")
+def tiny_run(tmp_path_factory, request):
+    """``tiny_run(name) -> (status, folder)``: one tiny ``reproduce.run`` of study ``name``
+    (sizes from ``tests.test_reproduce.TINY``), run once per session: tests/test_reproduce.py
+    and tests/test_report_notes.py read the same reports."""
+    from ds_jax import reproduce
+    from tests.test_reproduce import TINY
+
+    done = {}
+
+    def get(name):
+        if name not in done:
+            if name in SHARED_RUNS:
+                out = request.getfixturevalue(SHARED_RUNS[name])
+            else:
+                out = tmp_path_factory.mktemp(f"reproduce_{name}")
+            with pytest.MonkeyPatch.context() as m:
+                TINY[name](m)
+                rc = reproduce.run(out, quick=True, studies=reproduce.select(name),
+                                   progress=False)
+            done[name] = (rc, out)
+        return done[name]
+
+    return get
+
+
 # --------------------------------------------------------------------------- parallel workers
 # The suite runs on two pytest-xdist workers (pyproject addopts: -n 2 --dist loadgroup).
 # Each test module stays on one worker, so its module fixtures (compiled flights, studies)
 # are built once; the modules that read the session's shared study runs
-# (tank_quick_dir, spatial_tiny_dir) form one group, so those runs are built once too.
+# (tank_quick_dir, spatial_tiny_dir, tiny_run) form one group, so those runs are built once too.
 SHARED_GROUPS = {"tests/test_reproduce.py": "studies", "tests/tank/test_study.py": "studies",
-                 "tests/spatial/test_study.py": "studies"}
+                 "tests/spatial/test_study.py": "studies", "tests/test_report_notes.py": "studies",
+                 "tests/test_scripts.py": "studies"}
 
 
 def pytest_collection_modifyitems(config, items):

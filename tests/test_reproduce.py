@@ -334,33 +334,6 @@ def test_every_study_with_rows_is_checked():
     assert set(TINY) == set(reproduce.names()) - {"fuzzy_controllers"}
 
 
-#: Studies whose run is shared with their own test module (session fixtures, conftest.py).
-SHARED_RUNS = {"tank": "tank_quick_dir", "spatial": "spatial_tiny_dir"}
-
-
-@pytest.fixture(scope="module")
-def tiny_run(tmp_path_factory, request):
-    """``tiny_run(name)``: the folder of one tiny ``reproduce.run`` of study ``name``
-    (run once per module; the tank and spatial studies start from the session's cached
-    runs)."""
-    done = {}
-
-    def get(name):
-        if name not in done:
-            if name in SHARED_RUNS:
-                out = request.getfixturevalue(SHARED_RUNS[name])
-            else:
-                out = tmp_path_factory.mktemp(f"reproduce_{name}")
-            with pytest.MonkeyPatch.context() as m:
-                TINY[name](m)
-                rc = reproduce.run(out, quick=True, studies=reproduce.select(name),
-                                   progress=False)
-            done[name] = (rc, out)
-        return done[name]
-
-    return get
-
-
 @pytest.mark.parametrize("name", sorted(TINY))
 def test_headline_table_matches_the_study(name, tiny_run, monkeypatch):
     """``ds-jax reproduce --only NAME`` puts exactly the study's own rows in the report's
@@ -410,13 +383,16 @@ def test_fleet_rows_are_the_flights_metrics(tiny_run):
         assert col[0][1].split()[0] == "0" and int(col[0][2]) == m["collisions"]
         assert dev[0][1] == "≤ 0.20"
         assert float(dev[0][2]) == pytest.approx(m["max_distance_deviation_m"], abs=5e-4)
-    # the jittered-starts row: median and worst of the cached per-start records
-    starts = json.loads((out / "fleet" / "thesis_starts_tuned.json").read_text())["result"]
-    sd = [r["max_distance_deviation_m"] for r in starts["records"]]
-    assert len(sd) == starts["n"] == 8 and len(set(sd)) > 1  # the starts differ
-    row = [r for r in table if "jittered starts" in r[0]]
-    assert len(row) == 1
-    med, worst = (float(x) for x in re.findall(r"\d+\.\d+", row[0][2]))
-    assert med == pytest.approx(float(np.median(sd)), abs=5e-4)
-    assert worst == pytest.approx(max(sd), abs=5e-4)
-    assert row[0][3].startswith(f"{sum(x <= 0.2 for x in sd)} of 8 flights")
+    # the jittered-starts rows (tuned, learned): median and worst of the cached per-start
+    # records
+    for variant in ("tuned", "learned"):
+        starts = json.loads((out / "fleet" / f"thesis_starts_{variant}.json").read_text())[
+            "result"]
+        sd = [r["max_distance_deviation_m"] for r in starts["records"]]
+        assert len(sd) == starts["n"] == 8 and len(set(sd)) > 1  # the starts differ
+        row = [r for r in table if "jittered starts" in r[0] and f"({variant})" in r[0]]
+        assert len(row) == 1, (variant, [r[0] for r in table])
+        med, worst = (float(x) for x in re.findall(r"\d+\.\d+", row[0][2]))
+        assert med == pytest.approx(float(np.median(sd)), abs=5e-4)
+        assert worst == pytest.approx(max(sd), abs=5e-4)
+        assert row[0][3].startswith(f"{sum(x <= 0.2 for x in sd)} of 8 flights")

@@ -472,7 +472,7 @@ def plot_figures(out_dir, cases: dict, nets_conf: dict) -> dict:
                 ax.set_xlabel("longitude [deg]")
             if j == 0:
                 ax.set_ylabel("latitude [deg]")
-    fig.colorbar(sc, ax=axes, label="confidence degree", shrink=0.9)
+    fig.colorbar(sc, ax=axes, label="confidence degree [0-1]", shrink=0.9)
     fig.suptitle(f"Fuzzy vs ANN confidence, {2 * cases[modes[0]].radius:g} m sphere "
                  "(cf. thesis ch.3 Fig. 15)")
     p15 = out_dir / "fig15_maps.png"
@@ -491,7 +491,8 @@ def plot_figures(out_dir, cases: dict, nets_conf: dict) -> dict:
     ax = fig.subplots()
     ax.boxplot(diffs, tick_labels=[f"{m} ({cases[m].observed.mean():.0%})" for m in modes])
     ax.axhline(0.0, color="0.6", lw=0.8)
-    ax.set_ylabel("fuzzy − ANN confidence")
+    ax.set_ylabel("fuzzy − ANN confidence [0-1 scale]")
+    ax.set_xlabel("observed voxels (share of the grid)")
     ax.set_title(f"{2 * cases[modes[0]].radius:g} m sphere, unobserved voxels "
                  "(cf. thesis ch.3 Fig. 16)")
     p16 = out_dir / "fig16_boxplot.png"

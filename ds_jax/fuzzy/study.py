@@ -17,6 +17,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from .._util import atomic_savefig
 from ..reproduce import StudyFailed
 
 #: Thesis figure of each (controller, output, x input, y input) surface.
@@ -167,7 +168,8 @@ def _comparison_figure(name, engines, out, free, grids, path, thesis_fig=None):
         fig.tight_layout()
         i = int(np.nanargmax(np.abs(D))) if np.isfinite(D).any() else None
         at = f"{free[0]} = {x[i]:.3g}" if i is not None else "—"
-    P._save(fig, path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_savefig(fig, path, format="png", dpi=100, bbox_inches="tight")  # no label clipped
     lo, hi = P._range(prod.params.outputs[prod.output_index(out)])
     maxd = float(np.nanmax(np.abs(D))) if np.isfinite(D).any() else float("nan")
     zp = grids["product", out, free][-1]

@@ -62,6 +62,7 @@ THESIS = {
 TRACKERS = ("kalman", "syntax")
 EGO = {"on": "groundtruth", "off": "none"}
 LABEL = {"kalman": "ours (Kalman)", "syntax": "thesis matcher (ch.6)"}
+SHORT = {"kalman": "ours", "syntax": "thesis\nmatcher"}  # figure tick labels
 HORIZONS = (1.0, 3.0, 5.0)
 HOTA_D0 = 1.0  # [m] 3D HOTA: similarity max(0, 1 - d / HOTA_D0) of token and person positions
 _S = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])  # camera -> sensor
@@ -461,11 +462,12 @@ def plot_bars(summary, path):
                        color=("C0" if kind == "kalman" else "C3"),
                        alpha=1.0 if comp == "on" else 0.5)
                 x += 1
-        ax.set_xticks(range(4), [f"{k[:6]}\nego {c}" for k in TRACKERS for c in EGO],
+        ax.set_xticks(range(4), [f"{SHORT[k]}\nego {c}" for k in TRACKERS for c in EGO],
                       fontsize=8)
         ax.set_title(title)
+        ax.set_ylabel(title if "[" in title else f"{title} [1]")
     fig.tight_layout()
-    atomic_savefig(fig, path, dpi=110)
+    atomic_savefig(fig, path, dpi=110, bbox_inches="tight")
     plt.close(fig)
 
 
@@ -538,13 +540,27 @@ def table2(events) -> dict:
     return out
 
 
+def shared_yolov3_tiny():
+    """``(cfg, weights)`` paths of the real YOLOv3-tiny in
+    ``$DS_JAX_SHARED/data/models/yolov3-tiny/`` (default ``DS_JAX_SHARED``: ``shared/``
+    beside the repository, ``../shared`` from its root), or None when they are absent."""
+    import os
+
+    root = os.environ.get("DS_JAX_SHARED")
+    root = pathlib.Path(root) if root else pathlib.Path(__file__).resolve().parents[3] / "shared"
+    d = root / "data" / "models" / "yolov3-tiny"
+    cfg, weights = d / "yolov3-tiny.cfg", d / "yolov3-tiny.weights"
+    return (cfg, weights) if cfg.is_file() and weights.is_file() else None
+
+
 def detector_rates(folder, quick: bool):
     """ch.6 §III-B detector rates: YOLOv3-tiny and YOLOv3 at 416 × 416 on this machine.
 
-    Both networks are built from their published architectures
-    (:func:`~ds_jax.spatial._darknet.yolov3_cfg`) with random parameters — the YOLOv3
-    weights are not shipped anywhere this package can reach, and the cost of a forward
-    pass does not depend on the weights' values — and timed as ``YoloDetector.raw``
+    YOLOv3-tiny runs with its real darknet weights when :func:`shared_yolov3_tiny` finds
+    them; otherwise, and always for YOLOv3 (whose weights are not shipped anywhere this
+    package can reach), the network is built from its published architecture
+    (:func:`~ds_jax.spatial._darknet.yolov3_cfg`) with random parameters — the cost of a
+    forward pass does not depend on the weights' values. Each is timed as ``YoloDetector.raw``
     (pre-processing of a 640 × 480 frame + onnxruntime), median of the repeats. Decoding
     and NMS are left out: their cost depends on how many boxes pass, which random weights
     would make meaningless (with the real YOLOv3-tiny weights the whole frame is timed in
@@ -560,9 +576,13 @@ def detector_rates(folder, quick: bool):
         with tempfile.TemporaryDirectory() as tmp:
             for key, tiny, reps in (("tiny", True, 10 if quick else 30),
                                     ("full", False, 3 if quick else 10)):
-                cfg_text = yolov3_cfg(tiny)
                 path = pathlib.Path(tmp) / f"{key}.onnx"
-                darknet_to_onnx(cfg_text, None, path, random_seed=0)
+                if tiny and real is not None:
+                    cfg_text = real[0].read_text(encoding="utf-8")
+                    darknet_to_onnx(cfg_text, str(real[1]), path)
+                else:
+                    cfg_text = yolov3_cfg(tiny)
+                    darknet_to_onnx(cfg_text, None, path, random_seed=0)
                 det = YoloDetector(path, cfg=cfg_text, providers=["CPUExecutionProvider"])
                 det.raw(frame)  # warm-up
                 ts = []
@@ -570,11 +590,15 @@ def detector_rates(folder, quick: bool):
                     t = time.perf_counter()
                     det.raw(frame)
                     ts.append(time.perf_counter() - t)
-                out[key] = {"median_s": float(np.median(ts)), "repeats": reps}
+                out[key] = {"median_s": float(np.median(ts)), "repeats": reps,
+                            "weights": "real" if tiny and real is not None else "random"}
                 path.unlink()
         return out
-    return _cached(folder, "detector_rates", {"part": "detector_rates", "quick": quick},
-                   compute)
+
+    real = shared_yolov3_tiny()
+    return _cached(folder, "detector_rates", {"part": "detector_rates", "quick": quick,
+                                              "tiny_weights": "random" if real is None
+                                              else "real"}, compute)
 
 
 def _machine() -> str:
@@ -600,7 +624,8 @@ def spatial_study(outdir, quick: bool = False, progress: bool = True):
     rates = detector_rates(folder, bool(quick))
     n = cfg["n_scenes"]
 
-    md = [(f"Synthetic scenes: {n} × {cfg['duration_s']:.0f} s at {cfg['fps']:.0f} Hz, "
+    md = ["## DeepSpatial (ch.5-6)", "",
+          (f"Synthetic scenes: {n} × {cfg['duration_s']:.0f} s at {cfg['fps']:.0f} Hz, "
           f"{cfg['width']}×{cfg['height']} px, {cfg['n_people']} people crossing ahead of a "
           f"moving robot; detector: miss {cfg['detector']['miss_rate']}, "
           f"{cfg['detector']['fp_rate']} false positives/frame, box noise "
@@ -654,10 +679,12 @@ def spatial_study(outdir, quick: bool = False, progress: bool = True):
     md.append(f"Visual odometry ({len(odo['linear'])} frame pairs): |Δv| {_fmt(lin, 3)} m/s, "
               f"|Δω| {_fmt(ang, 3)} rad/s.")
     hz = {k: 1.0 / rates[k]["median_s"] for k in ("tiny", "full")}
+    wt = {k: ("its real weights (../shared/data)" if rates[k].get("weights") == "real" else
+              "the published architecture with random weights") for k in ("tiny", "full")}
     md.append(f"Detector rates at 416 × 416 (pre-processing + onnxruntime, CPU provider, "
-              f"{rates['machine']}; published architectures, random weights — see "
-              f"`detector_rates`): YOLOv3-tiny {hz['tiny']:.1f} Hz, YOLOv3 {hz['full']:.2f} Hz "
-              f"(thesis, Jetson Nano with darknet: 10 Hz and 1.40 Hz).")
+              f"{rates['machine']}): YOLOv3-tiny {hz['tiny']:.1f} Hz ({wt['tiny']}), YOLOv3 "
+              f"{hz['full']:.2f} Hz ({wt['full']}) (thesis, Jetson Nano with darknet: 10 Hz "
+              f"and 1.40 Hz).")
     md.append(f"\n_Study time {time.perf_counter() - t0:.0f} s._")
 
     ours, th = summ["kalman_on"], summ["syntax_on"]
@@ -665,13 +692,27 @@ def spatial_study(outdir, quick: bool = False, progress: bool = True):
     rows = [
         ("tokens without velocity (ch.5 Table 2)", f"{THESIS['no_velocity_pct']} %",
          (f"{th['no_velocity_pct'][0]:.2f} % (thesis matcher), "
-         f"{ours['no_velocity_pct'][0]:.2f} % (ours)"), "synthetic scenes, ego on"),
+         f"{ours['no_velocity_pct'][0]:.2f} % (ours)"),
+         (f"synthetic scenes, ego on. The share is set by the stream: every false positive "
+          f"({cfg['detector']['fp_rate']} per frame here), first sighting and re-acquisition "
+          f"after a miss ({cfg['detector']['miss_rate']:.0%} of detections) is a token "
+          "without a velocity, and the thesis matcher gives none to a token that moved less "
+          "than 0.035 m or more than 0.15 m since the previous frame (walkers at "
+          f"{cfg['speed_range'][0]:g}-{cfg['speed_range'][1]:g} m/s, {cfg['fps']:.0f} Hz); "
+          "the thesis's recorded stream is not reproduced")),
         ("tokens per second (ch.5 Table 2)", f"{THESIS['tokens_per_s']}",
-         f"{ours['tokens_per_s'][0]:.2f}", f"{cfg['fps']:.0f} Hz synthetic stream"),
+         f"{ours['tokens_per_s'][0]:.2f}",
+         (f"a count per second of the stream, set by its frame rate and the people in view: "
+          f"here {cfg['fps']:.0f} Hz, {cfg['n_people']} people, "
+          f"{cfg['detector']['fp_rate']} false positives per frame (the thesis's value comes "
+          "from its recorded stream; this is not a speed)")),
         ("anticipation distance (ch.5 §4)", "84.79 cm (34.43 cm – 2.77 m)",
          (f"{100 * np.mean(antic):.1f} cm ({100 * np.min(antic):.1f} cm – "
           f"{np.max(antic):.2f} m), n={len(antic)}") if antic else "none found",
-         "ours; crossing scenes + office circuit"),
+         (f"ours; crossing scenes + office circuit: {len(antic)} events, each one sample "
+          f"of the walkers' speeds ({cfg['speed_range'][0]:g}-{cfg['speed_range'][1]:g} m/s) "
+          "and approach angles, so a mean of few events is not the thesis's average over "
+          "its recorded events")),
         ("MOTA ours vs thesis matcher (ego on)", "–",
          f"{ours['mota'][0]:.3f} vs {th['mota'][0]:.3f}", f"{n} scenes"),
         ("IDF1 ours vs thesis matcher (ego on)", "–",
@@ -711,8 +752,11 @@ def spatial_study(outdir, quick: bool = False, progress: bool = True):
                      "0 events at this horizon",
                      "same events as the row above"))
     for key, name, th in (("tiny", "YOLOv3-tiny", "10 Hz"), ("full", "YOLOv3", "1.40 Hz")):
+        weights = ("real weights from ../shared/data" if rates[key].get("weights") == "real"
+                   else "random weights (real ones not available here; a forward pass costs "
+                        "the same)")
         rows.append((f"{name} rate (ch.6 §III-B)", th, f"{hz[key]:.2f} Hz",
-                     (f"416 × 416, pre-processing + onnxruntime on {rates['machine']} "
-                      f"(thesis: Jetson Nano, darknet, whole frame); random weights, "
-                      f"timing only")))
+                     (f"another machine: 416 × 416, pre-processing + onnxruntime on "
+                      f"{rates['machine']} (thesis: Jetson Nano, darknet, whole frame); "
+                      f"{weights}; decoding and NMS not timed")))
     return "\n".join(md), rows

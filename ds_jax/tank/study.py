@@ -288,13 +288,16 @@ def _figures(folder: pathlib.Path, virtual: dict, batch_res: dict, classic_res: 
             ax.plot(g["center"][0] + rr * np.cos(a), g["center"][1] + rr * np.sin(a), z, "k-",
                     lw=0.8)
         ax.set_title(title)
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_zlabel("z [m]")
         ax.set_box_aspect((1, 1, 1))
         if k:
             fig.colorbar(sc, ax=ax, shrink=0.6, label="confidence (1 = observed)")
     fig.suptitle(f"18.25 m virtual tank: {100 * virtual['observed_share']:.2f} % observed, "
                  f"seams from eq.10-11 (black)")
     fig.tight_layout()
-    atomic_savefig(fig, folder / "fig21_grid_confidence.png", dpi=110)
+    atomic_savefig(fig, folder / "fig21_grid_confidence.png", dpi=110, bbox_inches="tight")
     plt.close(fig)
     files.append("fig21_grid_confidence.png")
     # batch: radius / centre error by diameter and outlier rate
@@ -317,7 +320,7 @@ def _figures(folder: pathlib.Path, virtual: dict, batch_res: dict, classic_res: 
     axs[0].legend()
     fig.suptitle("batched tanks: mean with 95 % interval over placements, noise and seeds")
     fig.tight_layout()
-    atomic_savefig(fig, folder / "batch_errors.png", dpi=110)
+    atomic_savefig(fig, folder / "batch_errors.png", dpi=110, bbox_inches="tight")
     plt.close(fig)
     files.append("batch_errors.png")
     # Fig. 27: time split
@@ -329,17 +332,24 @@ def _figures(folder: pathlib.Path, virtual: dict, batch_res: dict, classic_res: 
                 label="locomotion")
         ax.barh(["classic", "proposed (ds_jax)"], [classic_res["processing_min"], proc_p],
                 left=[classic_res["locomotion_min"], loc_p], label="processing")
-        ax.set_xlabel("minutes")
+        ax.set_xlabel("time [min]")
         ax.legend()
         ax.set_title("time split (Fig. 27 style)")
         fig.tight_layout()
-        atomic_savefig(fig, folder / "fig27_time_split.png", dpi=110)
+        atomic_savefig(fig, folder / "fig27_time_split.png", dpi=110, bbox_inches="tight")
         plt.close(fig)
         files.append("fig27_time_split.png")
     return files
 
 
 # ------------------------------------------------------------------------------ study
+
+
+def _shell_m2(virtual: dict) -> str:
+    """The observed share of the virtual tank's shell as an area (and the thesis's)."""
+    area = 4 * math.pi * THESIS["radius_true"] ** 2
+    return (f"{virtual['observed_share'] * area:.0f} m² of the {area:.0f} m² shell (thesis "
+            f"{THESIS['proposed_observed'] / 100 * area:.0f} m²)")
 
 
 def _ci(v) -> str:
@@ -368,6 +378,7 @@ def tank_study(outdir, quick: bool = False, progress: bool = True):
 
     c_th = np.array(THESIS["center"])
 
+    proc_min = THESIS["total_min"] - THESIS["locomotion_min"]  # the thesis's processing
     thesis_c_err = float(np.linalg.norm(c_th - np.array([0, 0, THESIS["radius_true"]])))
     rows = [
         ("ch.3 §5 virtual tank radius [m] (true 9.125)", f"{THESIS['radius']:.3f}",
@@ -384,24 +395,37 @@ def tank_study(outdir, quick: bool = False, progress: bool = True):
          "wall: a room is not a sphere with outliers)"),
         ("ch.3 Table 3 observed area, proposed [%]", f"{THESIS['proposed_observed']:.2f}",
          f"{100 * v['observed_share']:.2f}", "voxels holding a fused point, from the "
-         "observation point"),
+         f"observation point, {_shell_m2(v)}; the thesis gives no rule for "
+         "'observed' (ds_jax: a voxel with at least one fused point of the five Table 1 "
+         "sources, ideal ray casting over their data-sheet fields of view)"
+         + (f"; quick: sensors decimated ×{v['decimation']}" if quick else "")),
         ("ch.3 Table 3 predicted area, proposed [%]", f"{THESIS['predicted']:.2f}",
          f"{100 * (1 - v['observed_share']):.2f}", "every other voxel of the predicted grid"),
         ("ch.3 Table 3 distance travelled, proposed [m]", f"{THESIS['proposed_distance']:.3f}",
-         f"{se['distance_m']:.3f}", f"observation-point search: {se['status']}; beads "
-         "10 cm x 2 cm (3 cm beads are below the ToF's pixel size)"),
+         f"{se['distance_m']:.3f}", "observation-point search "
+         + ("reached the standard observation point" if se["status"] == "DONE" else
+            f"did not reach the point ({se['reason']})")
+         + f" in {se['n_motions']} motions; the path depends on the simulated bead "
+         "geometry (10 cm × 2 cm: 3 cm beads are below the ToF's pixel size)"),
         ("ch.3 Fig. 27 locomotion time, proposed [min]", f"{THESIS['locomotion_min']:.2f}",
-         f"{se['locomotion_s'] / 60:.2f}", "time model 0.05 m/s, 10°/s (assumed)"),
+         f"{se['locomotion_s'] / 60:.2f}", "time model 0.05 m/s, 10°/s (assumed: the "
+         "thesis gives no speeds)"),
         ("ch.3 Table 3 total time, proposed [min]", f"{THESIS['total_min']:.2f}",
          f"{(se['locomotion_s'] + se['wall_s'] + v['pipeline_s']) / 60:.2f}",
          f"locomotion + search image processing ({se['wall_s']:.1f} s) + pipeline "
-         f"({v['pipeline_s']:.2f} s) on this machine"),
+         f"({v['pipeline_s']:.2f} s) on this machine. The thesis's total is mostly "
+         f"processing: {proc_min:.2f} min after {THESIS['locomotion_min']:.2f} min of "
+         f"locomotion, what its per-voxel fuzzy confidence at "
+         f"{THESIS['fuzzy_s_per_voxel']} s per voxel takes for "
+         f"{proc_min * 60 / THESIS['fuzzy_s_per_voxel']:,.0f} voxels (this grid: "
+         f"{v['n_voxels']:,}); ds_jax computes every voxel in one call"),
     ]
     if "skipped" not in cl:
         rows += [
             ("ch.3 Table 3 distance travelled, classic [m]", f"{THESIS['classic_distance']:.3f}",
              f"{cl['distance_m']:.3f}", "calibrated: the per-scan processing time is chosen "
-             "to give 52.006 m in 25 min" + (" (quick: 5 min)" if quick else "")),
+             "to give 52.006 m in 25 min" + (" (quick: 5 min of scanning, hence about a "
+                                             "fifth of the distance)" if quick else "")),
             ("ch.3 Table 3 observed area, classic [%]", f"{THESIS['classic_observed']:.2f}",
              f"{100 * cl['observed_share']:.2f}", "real OctoMap, SR4000 10 m range; the "
              "thesis's 15.77 % matches a ~4 m useful range (see docs/tank.md)"),
@@ -414,8 +438,9 @@ def tank_study(outdir, quick: bool = False, progress: bool = True):
         ("ch.3 §4.6 voxels of the 10 m tank", f"{THESIS['voxels_10m']}", f"{n10}",
          "corrected Alg.1 at vs = 0.2 m (`grid_size(5, 0.2)`)"),
         ("ch.3 §4.6 fuzzy confidence time per voxel [s]", "0.05",
-         f"{per_voxel:.2e}", f"all {tm['n_voxels']} voxels of the 18.25 m grid in one call: "
-         f"grouped {1e3 * tm['grouped_s']:.1f} ms, scattered {1e3 * tm['scattered_s']:.1f} ms"),
+         f"{per_voxel:.2e}", f"all {tm['n_voxels']} voxels of the 18.25 m grid in one "
+         f"vectorised call on this machine: grouped {1e3 * tm['grouped_s']:.1f} ms, "
+         f"scattered {1e3 * tm['scattered_s']:.1f} ms (the thesis times its evaluation per voxel)"),
     ]
     # batch table
     brows = bt["rows"]
