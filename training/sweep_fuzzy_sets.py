@@ -14,6 +14,7 @@ The batch axis (parameter sets) is sharded over every device with
 
 Examples::
 
+    python training/sweep_fuzzy_sets.py --quick --out /tmp/sweep.npz   # 3 × 3 scales, smoke
     python training/sweep_fuzzy_sets.py --out runs/sweep.npz
     python training/sweep_fuzzy_sets.py --cpu-devices 4 --devices 4 --chunk 8 \\
         --checkpoint-dir runs/ck --resume --out runs/sweep.npz
@@ -80,7 +81,16 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--out", default="runs/sweep_fuzzy_sets.npz", help="result .npz")
     p.add_argument("--png", default=None, help="heatmap path [--out with .png]")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--quick", action="store_true",
+                   help="smoke size: a 3 × 3 grid of scales, 4 points per input (explicit "
+                        "--grid / --input-points still win)")
     a = p.parse_args(argv)
+    if a.quick:
+        given = {t.split("=")[0] for t in (sys.argv[1:] if argv is None else argv)}
+        if "--grid" not in given:
+            a.grid = 3
+        if "--input-points" not in given:
+            a.input_points = 4
     for name in ("grid", "input_points", "processes"):
         if getattr(a, name) < 1:
             p.error(f"--{name.replace('_', '-')} must be >= 1")

@@ -8,6 +8,7 @@ flying the hard-switch loop in MJX mode on the thesis course. Writes ``OUT/tune.
 
 Examples::
 
+    python training/tune_fuzzy.py --quick --out /tmp/tune_smoke     # 2 steps, 10 s flights
     python training/tune_fuzzy.py --out runs/fleet_tune --steps 20
     python training/tune_fuzzy.py --out runs/fleet_tune --course random --courses 4 \\
         --names mf:worker_vx.out0,mf:worker_vx.in0,mf:deviation.out0 --init 1.5,1,0.3
@@ -51,7 +52,16 @@ def parse_args(argv=None):
     p.add_argument("--jitter", type=float, default=0.02,
                    help="start-position jitter of the tuning flights, m (default: %(default)s)")
     p.add_argument("--no-confirm", action="store_true", help="skip the MJX confirmation")
+    p.add_argument("--quick", action="store_true",
+                   help="smoke size: 2 steps of a 10 s flight, 2 self-preservation faces, no "
+                        "MJX confirmation (explicit flags still win)")
     a = p.parse_args(argv)
+    if a.quick:
+        given = {t.split("=")[0] for t in (sys.argv[1:] if argv is None else argv)}
+        for flag, value in (("--steps", 2), ("--horizon", 10.0), ("--n-face", 2)):
+            if flag not in given:
+                setattr(a, flag[2:].replace("-", "_"), value)
+        a.no_confirm = True
     if a.steps < 1 or a.courses < 1 or not a.lr > 0 or not a.horizon > 0:
         p.error("--steps, --courses, --lr and --horizon must be positive")
     return a

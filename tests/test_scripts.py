@@ -1,0 +1,141 @@
+"""The scripts of sims/ and training/ (issue 21 item 1): each one's ``--help`` works, none
+imports a private module or name of ds_jax (read from its syntax tree), and smoke runs at
+``--quick`` size:
+
+* ``training/sweep_fuzzy_sets.py --quick`` in a fresh interpreter; oracle: the output at
+  scale (1, 1) is the baseline (the grid's middle point) and the summary there is 0;
+* ``sims/spatial_office.py`` and ``sims/fleet_batch.py`` on copies of the session's tiny
+  report runs (``tiny_run``: the same sizes, so the cached parts are reused and nothing is
+  recomputed — recomputing fails the test); oracle: Table II's counts are the cached
+  events counted per horizon, and the success rate is the cached flights' records counted
+  by hand.
+
+The fleet, tank and tuning scripts fly or fit at sizes that take minutes; their ``--quick``
+runs are left to the command line (their libraries are tested in their packages).
+"""
+
+from __future__ import annotations
+
+import ast
+import json
+import pathlib
+import runpy
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+REPO = pathlib.Path(__file__).resolve().parents[1]
+SCRIPTS = sorted(p.relative_to(REPO).as_posix() for folder in ("sims", "training")
+                 for p in (REPO / folder).glob("*.py"))
+#: NamedTuple methods (public API despite the underscore).
+NAMEDTUPLE = {"_replace", "_asdict", "_fields", "_make"}
+
+
+def test_the_layout_has_scripts():
+    assert {"sims/fleet_batch.py", "sims/tank_batch.py", "sims/spatial_office.py",
+            "training/distil_confidence.py"} <= set(SCRIPTS)
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_help(script):
+    r = subprocess.run([sys.executable, script, "--help"], cwd=REPO, capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "usage:" in r.stdout and "--out" in r.stdout
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_no_private_imports(script):
+    tree = ast.parse((REPO / script).read_text(encoding="utf-8"))
+    bad, ours = [], set()  # ours: the names the script binds to ds_jax modules and objects
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("ds_jax"):
+            if any(part.startswith("_") for part in node.module.split(".")):
+                bad.append(f"line {node.lineno}: from {node.module}")
+            bad += [f"line {node.lineno}: {a.name}" for a in node.names
+                    if a.name.startswith("_")]
+            ours |= {a.asname or a.name for a in node.names}
+        elif isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name.startswith("ds_jax"):
+                    ours.add(a.asname or a.name.split(".")[0])
+                    if any(p.startswith("_") for p in a.name.split(".")):
+                        bad.append(f"line {node.lineno}: import {a.name}")
+    for node in ast.walk(tree):  # ds_jax_thing._private (NamedTuple methods are public)
+        if (isinstance(node, ast.Attribute) and node.attr.startswith("_")
+                and not node.attr.startswith("__") and node.attr not in NAMEDTUPLE):
+            base = node.value
+            while isinstance(base, ast.Attribute):
+                base = base.value
+            if isinstance(base, ast.Name) and base.id in ours:
+                bad.append(f"line {node.lineno}: .{node.attr}")
+    assert not bad, bad
+
+
+def test_sweep_fuzzy_sets_quick(tmp_path):
+    out = tmp_path / "sweep.npz"
+    r = subprocess.run([sys.executable, "training/sweep_fuzzy_sets.py", "--quick",
+                        "--no-progress", "--out", str(out)], cwd=REPO, capture_output=True,
+                       text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    z = np.load(out)
+    assert z["scales_a"].shape == (3,) and z["outputs"].shape[:2] == (3, 3)
+    assert z["scales_a"][1] == pytest.approx(1.0) and z["scales_b"][1] == pytest.approx(1.0)
+    np.testing.assert_allclose(z["outputs"][1, 1], z["baseline"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(z["summary"][1, 1], 0.0, atol=1e-12)
+    assert (out.with_suffix(".png")).stat().st_size > 0
+
+
+def _main(script):
+    return runpy.run_path(str(REPO / script), run_name="script")["main"]
+
+
+def _copy(src: pathlib.Path, dst: pathlib.Path, part: str) -> pathlib.Path:
+    shutil.copytree(src / part, dst / part)
+    return dst
+
+
+def test_spatial_office_reuses_the_study_part(tiny_run, tmp_path, monkeypatch):
+    from tests.test_reproduce import TINY
+
+    rc, src = tiny_run("spatial")
+    assert rc == 0
+    out = _copy(src, tmp_path, "spatial")
+    _, forbid = TINY["spatial"](monkeypatch)
+    from ds_jax.spatial import study
+
+    monkeypatch.setattr(study, "_sequence",
+                        lambda *a, **k: pytest.fail("recomputed the office circuit"))
+    forbid(monkeypatch)
+    assert _main("sims/spatial_office.py")(["--quick", "--no-progress", "--out",
+                                            str(out)]) == 0
+    doc = json.loads((out / "office.json").read_text())
+    events = json.loads((out / "spatial" / "office.json").read_text())["result"]["events"]
+    for h in (0, 1, 3, 5):
+        assert doc["table2"][str(h)]["count"] == sum(e["horizon"] == h for e in events)
+    assert (out / "office_top_view.png").stat().st_size > 0
+
+
+def test_fleet_batch_reuses_the_study_chunks(tiny_run, tmp_path, monkeypatch):
+    from tests.test_reproduce import TINY
+
+    rc, src = tiny_run("fleet")
+    assert rc == 0
+    out = tmp_path
+    for f in (src / "fleet").glob("batch_*.json"):
+        shutil.copy(f, out / f.name)
+    _, forbid = TINY["fleet"](monkeypatch)
+    forbid(monkeypatch)
+    main = _main("sims/fleet_batch.py")
+    assert main(["--quick", "--variants", "design,tuned", "--no-progress",
+                 "--out", str(out)]) == 0
+    doc = json.loads((out / "fleet_batch.json").read_text())
+    for v in ("design", "tuned"):
+        recs = doc[v]["records"]
+        assert len(recs) == 2
+        ok = sum(r["reached_goal"] and r["collisions"] == 0 and not r["diverged"] for r in recs)
+        assert doc[v]["summary"]["success"][0] == pytest.approx(ok / len(recs))
+    assert (out / "fleet_batch.png").stat().st_size > 0
