@@ -731,9 +731,12 @@ def spatial_study(outdir, quick: bool = False, progress: bool = True):
           f"{summ['syntax_off']['vel_err_common'][0]:.3f} m/s"),
          "tokens both trackers give a velocity"),
         ("egomotion linear error (ch.6 §III)", "0.04 m/s", f"{lin[0]:.3f} m/s",
-         "cv2 RGB-D odometry, synthetic"),
+         (f"cv2 RGB-D odometry on {len(odo['linear'])} rendered frame pairs of the office "
+          f"circuit (ray-cast pinhole frames, {cfg['depth_rel_std']:.0%} depth noise; the "
+          "robot drives at 0.2 m/s and turns in place at the corners); the thesis's are real "
+          "Kinect frames")),
         ("egomotion angular error (ch.6 §III)", "0.06 rad/s", f"{ang[0]:.3f} rad/s",
-         "thesis prints m/s"),
+         "same frames as the row above (the thesis prints the unit as m/s)"),
     ]
     for h in (0, 1, 3, 5):
         r = t2[h]
@@ -750,7 +753,9 @@ def spatial_study(outdir, quick: bool = False, progress: bool = True):
                      (f"{avg(r['d_real'])} m / {avg(r['robot_speed'])} / "
                       f"{avg(r['object_speed'])} m/s") if r["count"] else
                      "0 events at this horizon",
-                     "same events as the row above"))
+                     (f"the events of the row above: averages of few events in a "
+                      f"{off['duration_s']:.0f} s circuit with {cfg['office_people']} people "
+                      "(the thesis's: 1 h)")))
     for key, name, th in (("tiny", "YOLOv3-tiny", "10 Hz"), ("full", "YOLOv3", "1.40 Hz")):
         weights = ("real weights from ../shared/data" if rates[key].get("weights") == "real"
                    else "random weights (real ones not available here; a forward pass costs "
