@@ -110,8 +110,11 @@ def _head(s: str) -> str:
 def _statements(text: str):
     """``(line, statement)`` pairs: statements end at ``;`` or at the end of their line;
     a ``TERM`` or ``RULE`` without ``;`` continues on the next lines until one starts
-    with a keyword (IEC statements may span lines; fuzzylite writes rules without ``;``)."""
-    out, pending = [], None
+    with a keyword (IEC statements may span lines; fuzzylite writes rules without ``;``).
+
+    Also returns, for each statement that spans lines, its first line -> the ``(line,
+    text)`` of its pieces (to name the line of a token in an error)."""
+    out, pending, spans = [], None, {}
     for ln, raw in enumerate(text.splitlines(), start=1):
         if raw.lstrip().startswith("%"):  # fuzzylite skips such lines
             continue
@@ -125,6 +128,7 @@ def _statements(text: str):
                     pending = None
                 else:
                     if s:
+                        spans.setdefault(pending[0], [pending]).append((ln, s))
                         pending = (pending[0], f"{pending[1]} {s}")
                     if ended:
                         out.append(pending)
@@ -138,7 +142,24 @@ def _statements(text: str):
                 out.append((ln, s))
     if pending is not None:
         out.append(pending)
-    return out
+    return out, spans
+
+
+def _token_line(e: FllError, spans: dict) -> FllError:
+    """``e`` with its line moved to the continuation line that holds its token."""
+    pieces = spans.get(e.line)
+    if not pieces or not e.token:
+        return e
+
+    def words(text):
+        return text.replace("(", " ").replace(")", " ").replace(",", " ").split()
+
+    if e.token in words(pieces[0][1]):
+        return e
+    for ln, text in pieces[1:]:
+        if e.token in words(text):
+            return FllError(e.base, ln, e.token)
+    return e
 
 
 def _key_value(s: str, sep: str, ln: int, what: str) -> str:
@@ -168,10 +189,11 @@ class _Reader:
         self.block_accu: dict = {}  # block index -> (S-norm, line)
         self.rule_words: list = []  # per block: [(tokens, line)] normalised
         self.n_rules = 0
+        self.spans: dict = {}  # first line -> pieces of statements spanning lines
 
     # ---- blocks
     def read(self, text):
-        stmts = _statements(_strip_comments(text))
+        stmts, self.spans = _statements(_strip_comments(text))
         if not stmts or _head(stmts[0][1]) != "FUNCTION_BLOCK":
             # never quote the content of a file that may not be FCL at all
             raise FllError("not an FCL engine: the first statement should be "
@@ -548,14 +570,15 @@ def parse_fcl(path_or_text, default_resolution: int | None = None,
         if len(path_or_text) > _fll.MAX_TEXT:
             raise FllError(f"FCL text is longer than {_fll.MAX_TEXT} characters")
         text = path_or_text
+    text = text.removeprefix("\ufeff")  # a UTF-8 byte order mark
     reader = _Reader(semantics, default_resolution, duplicate_terms)
     try:
         reader.read(text)
         return reader.build()
     except FllError as e:
-        if where is None:
-            raise
-        raise FllError(f"{where}: {e.base}", e.line, e.token) from None
+        e = _token_line(e, reader.spans)
+        raise FllError(e.base if where is None else f"{where}: {e.base}", e.line,
+                       e.token) from None
 
 
 # ------------------------------------------------------------------------------------ writing

@@ -236,6 +236,9 @@ DEFUZZIFY tip
     DEFAULT := 0;
 END_DEFUZZIFY
 /* C comments too (jFuzzyLogic) */
+OPTION
+    vendor specific : skipped;
+END_OPTION
 RULEBLOCK No1
     AND : MIN;
     ACT : MIN;
@@ -342,7 +345,7 @@ BAD = [  # (text, line, token, part of the message)
     (HEAD + BODY.replace("FUZZIFY x\n", "FUZZIFY w\n", 1), 4, "w", "not declared"),
     (HEAD + BODY.replace("COGS", "CENTER"), 10, "CENTER", "unknown defuzzification"),
     (HEAD + BODY.replace("IF x IS a", "IF NOT (x IS a)"), 13, "NOT", "NOT before"),
-    (HEAD + BODY.replace("IF x IS a THEN y IS b;", "IF x IS a\n THEN y IS c;"), 13, "c",
+    (HEAD + BODY.replace("IF x IS a THEN y IS b;", "IF x IS a\n THEN y IS c;"), 14, "c",
      "unknown term"),
     (HEAD + BODY.replace("END_RULEBLOCK\n", ""), 14, "END_FUNCTION_BLOCK",
      "expected END_RULEBLOCK"),
