@@ -39,12 +39,21 @@ def test_the_layout_has_scripts():
             "training/distil_confidence.py"} <= set(SCRIPTS)
 
 
-@pytest.mark.parametrize("script", SCRIPTS)
-def test_help(script):
-    r = subprocess.run([sys.executable, script, "--help"], cwd=REPO, capture_output=True,
-                       text=True, timeout=300)
+def test_help_from_the_shell():
+    r = subprocess.run([sys.executable, "sims/tank_batch.py", "--help"], cwd=REPO,
+                       capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
-    assert "usage:" in r.stdout and "--out" in r.stdout
+    assert r.stdout.startswith("usage: tank_batch.py") and "--quick" in r.stdout
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_help(script, capsys):
+    """``main(["--help"])`` of every script (in this process: the imports are shared)."""
+    with pytest.raises(SystemExit) as e:
+        _main(script)(["--help"])
+    assert e.value.code in (0, None)
+    out = capsys.readouterr().out
+    assert "usage:" in out and "--out" in out
 
 
 @pytest.mark.parametrize("script", SCRIPTS)
