@@ -5,6 +5,7 @@
     ds-jax fuzzy eval ENGINE.fll --inputs 0.3,0.5 [--inputs ...] [--out FILE.fld]
     ds-jax fuzzy eval ENGINE.fll --inputs-file DATA.fld
     ds-jax fuzzy plot ENGINE.fll --out DIR
+    ds-jax fuzzy convert IN.fis OUT.fll [--semantics fuzzylite6|fuzzylite8]
     ds-jax fuzzy explain ENGINE.fll --inputs 0.3,0.5 [--fired]
     ds-jax reproduce [--out DIR] [--full] [--only fuzzy_controllers,tank,distil,fleet,spatial]
     ds-jax fleet fly --course thesis|random --mode mjx|kinematic --out DIR [...]
@@ -47,6 +48,25 @@ def _fail(message: str):
     raise SystemExit(2)
 
 
+def _engine_options(p):
+    """--resolution, --duplicate-terms and --semantics of a command that reads an engine."""
+    from .fuzzy import SEMANTICS
+
+    p.add_argument("--resolution", type=positive_int, default=None, metavar="N",
+                   help="resolution of the integral defuzzifiers whose resolution the file "
+                        "does not give (.fis never does; default: the reader's: 100 for "
+                        ".fll, fuzzylite's default of the semantics for .fis)")
+    p.add_argument("--duplicate-terms", choices=("error", "first", "last", "index"),
+                   default=None,
+                   help="a variable with two terms of one name: refuse it ('error', .fll's "
+                        "default), bind rules to the first (fuzzylite C++) or the last "
+                        "(pyfuzzylite 8) such name, or by position ('index', .fis's default, "
+                        "as MATLAB)")
+    p.add_argument("--semantics", choices=SEMANTICS, default=SEMANTICS[0],
+                   help="fuzzylite generation whose results to reproduce (default: "
+                        "%(default)s)")
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog=PROG,
@@ -54,17 +74,20 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"{PROG} {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
-    fz = sub.add_parser("fuzzy", help="evaluate or plot a fuzzylite .fll engine",
-                        description="Evaluate or plot a fuzzylite .fll engine.")
+    fz = sub.add_parser("fuzzy", help="evaluate, explain, plot or convert a fuzzy engine",
+                        description="Evaluate, explain, plot or convert a fuzzy engine: "
+                                    "fuzzylite .fll, MATLAB .fis or IEC 61131-7 .fcl (the "
+                                    "format is taken from the file's suffix).")
     fsub = fz.add_subparsers(dest="fuzzy_command", metavar="ACTION", required=True)
 
     ev = fsub.add_parser(
         "eval", help="evaluate an engine on input rows",
-        description="Evaluate ENGINE.fll on rows of inputs and print one row of outputs per "
+        description="Evaluate ENGINE (.fll, .fis or .fcl) on rows of inputs and print one "
+                    "row of outputs per "
                     "input row (columns: the output variables). NaN inputs follow fuzzylite "
                     "(no rule fires: the output's default). Rows form a sequence when an "
                     "output locks its previous value.")
-    ev.add_argument("engine", metavar="ENGINE.fll", help="fuzzylite engine file")
+    ev.add_argument("engine", metavar="ENGINE", help="engine file: .fll, .fis or .fcl")
     src = ev.add_mutually_exclusive_group(required=True)
     src.add_argument("--inputs", action="append", metavar="X1,X2,...",
                      help="one input row, values in the engine's input order, comma "
@@ -73,14 +96,9 @@ def _parser() -> argparse.ArgumentParser:
                      help=".fld file, or a whitespace/comma separated table with a header of "
                           "input names (any order, extra columns ignored) or no header "
                           "(columns in input order)")
-    ev.add_argument("--resolution", type=positive_int, default=100, metavar="N",
-                    help="resolution of integral defuzzifiers whose line gives none "
-                         "(default: %(default)s, fuzzylite 6)")
+    _engine_options(ev)
     ev.add_argument("--float32", action="store_true",
                     help="compute in float32 (default: float64, jax_enable_x64 on)")
-    ev.add_argument("--duplicate-terms", choices=("error", "first", "last"), default="error",
-                    help="a variable with two terms of one name: refuse it (default), bind "
-                         "rules to the first (fuzzylite 5-7) or the last (pyfuzzylite 8)")
     ev.add_argument("--out", metavar="FILE",
                     help="also write inputs and outputs as an .fld file (full precision)")
 
@@ -101,17 +119,23 @@ def _parser() -> argparse.ArgumentParser:
                          description="Write ENGINE's membership functions and, per output, "
                                      "a control surface for every input pair its rules read "
                                      "(a curve for single-input outputs), as PNG files.")
-    pl.add_argument("engine", metavar="ENGINE.fll", help="fuzzylite engine file")
+    pl.add_argument("engine", metavar="ENGINE", help="engine file: .fll, .fis or .fcl")
     pl.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
     pl.add_argument("--inputs", metavar="X1,X2,...",
                     help="also draw the activated and aggregated sets at this input row "
                          "(ENGINE_activation.png)")
     pl.add_argument("--grid", type=positive_int, default=41, metavar="N",
                     help="surface grid points per axis (default: %(default)s)")
-    pl.add_argument("--resolution", type=positive_int, default=100, metavar="N",
-                    help="as for eval (default: %(default)s)")
-    pl.add_argument("--duplicate-terms", choices=("error", "first", "last"), default="error",
-                    help="as for eval (default: %(default)s)")
+    _engine_options(pl)
+
+    cv = fsub.add_parser("convert", help="convert an engine between .fll, .fis and .fcl",
+                         description="Read IN and write OUT, each in the format of its "
+                                     "suffix (.fll, .fis, .fcl). What OUT's format cannot "
+                                     "hold (e.g. chained outputs or lock flags in .fis) is "
+                                     "refused with the reason; nothing is written then.")
+    cv.add_argument("input", metavar="IN", help="engine file: .fll, .fis or .fcl")
+    cv.add_argument("output", metavar="OUT", help="file to write: .fll, .fis or .fcl")
+    _engine_options(cv)
 
     rp = sub.add_parser("reproduce", help="regenerate the thesis's results into a report",
                         description="Run every study (ds_jax.reproduce.STUDIES) and write "
@@ -169,18 +193,29 @@ def _fix_negative_rows(argv: list[str]) -> list[str]:
 
 # --------------------------------------------------------------------------- fuzzy
 
-def _load(path: str, resolution: int, duplicate_terms: str = "error"):
-    """The engine of the file ``path``; every problem with the file is a UsageError."""
-    from .fuzzy import FllError, load_fll
+def _load(path: str, resolution: int | None = None, duplicate_terms: str | None = None,
+          semantics: str = "fuzzylite6"):
+    """The engine of the file ``path`` (.fis or .fcl by its suffix, any other is read as
+    FLL); every problem with the file or these options is a UsageError. None: the
+    reader's default."""
+    from .fuzzy import load, load_fll
 
+    kw = {"semantics": semantics}
+    if resolution is not None:
+        kw["default_resolution"] = resolution
+    if duplicate_terms is not None:
+        kw["duplicate_terms"] = duplicate_terms
+    suffix = pathlib.Path(path).suffix.lower()
+    what = {".fis": ".fis file", ".fcl": ".fcl file"}.get(suffix, "FLL file")
     try:
-        return load_fll(pathlib.Path(path), default_resolution=resolution,
-                        duplicate_terms=duplicate_terms)
-    except FllError as e:
+        return (load if suffix in (".fis", ".fcl") else load_fll)(pathlib.Path(path), **kw)
+    except ValueError as e:  # FllError, a bad option value
         msg = str(e)
         raise UsageError(msg if msg.startswith(path) else f"{path}: {msg}") from None
+    except TypeError as e:  # an option the format's reader lacks (fuzzy.load says which)
+        raise UsageError(f"{path}: {e}") from None
     except OSError as e:
-        raise UsageError(_os_error(path, e, "FLL file")) from None
+        raise UsageError(_os_error(path, e, what)) from None
 
 
 def _os_error(path: str, e: OSError, what: str) -> str:
@@ -280,7 +315,7 @@ def _cmd_eval(args) -> int:
         raise UsageError(f"--out {args.out}: is a directory; give a file name")
     if not args.float32:
         jax.config.update("jax_enable_x64", True)
-    engine = _load(args.engine, args.resolution, args.duplicate_terms)
+    engine = _load(args.engine, args.resolution, args.duplicate_terms, args.semantics)
     names = engine.input_names
     if not names:
         raise UsageError(f"{args.engine}: engine {engine.name!r} has no input variables")
@@ -324,7 +359,7 @@ def _cmd_plot(args) -> int:
     from .fuzzy._plot import plot_engine
 
     jax.config.update("jax_enable_x64", True)
-    engine = _load(args.engine, args.resolution, args.duplicate_terms)
+    engine = _load(args.engine, args.resolution, args.duplicate_terms, args.semantics)
     stem = pathlib.Path(args.engine).stem
     if args.inputs is not None:  # parse before drawing anything
         row = _parse_row(args.inputs, len(engine.input_names), 1)
@@ -336,6 +371,33 @@ def _cmd_plot(args) -> int:
                                      f"{_safe(stem)}_activation.png"))
     for p in paths:
         print(p)
+    return 0
+
+
+def _cmd_convert(args) -> int:
+    import jax
+
+    from .fuzzy import save
+
+    jax.config.update("jax_enable_x64", True)
+    engine = _load(args.input, args.resolution, args.duplicate_terms, args.semantics)
+    if pathlib.Path(args.output).is_dir():
+        raise UsageError(f"{args.output}: is a directory; give a file name")
+    try:
+        save(engine, args.output)
+    except ValueError as e:  # the format cannot hold the engine, or an unknown suffix
+        raise UsageError(f"{args.output}: {e}") from None
+    except OSError as e:
+        raise UsageError(_os_error(args.output, e, "engine file")) from None
+    print(args.output)
+    from .fuzzy._fis import DEFAULT_RESOLUTION
+
+    res = sorted({v.resolution for v in engine.structure.outputs
+                  if v.defuzzifier not in ("WeightedAverage", "WeightedSum", None)})
+    if (pathlib.Path(args.output).suffix.lower() == ".fis" and res
+            and res[0] != DEFAULT_RESOLUTION[args.semantics]):
+        print(f"note: .fis holds no resolution; read {args.output} back with --resolution "
+              f"{res[0]} to get the same outputs", file=sys.stderr)
     return 0
 
 
@@ -377,7 +439,7 @@ def main(argv: list[str] | None = None) -> int:
     handler = {"reproduce": _cmd_reproduce}.get(args.command)
     if args.command == "fuzzy":
         handler = {"eval": _cmd_eval, "plot": _cmd_plot,
-                   "explain": _cmd_explain}[args.fuzzy_command]
+                   "explain": _cmd_explain, "convert": _cmd_convert}[args.fuzzy_command]
     elif args.command in ("distil", "export"):
         handler = args.distil_handler
     elif args.command == "fleet":

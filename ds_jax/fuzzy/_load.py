@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import os
 import pathlib
 
@@ -60,7 +61,13 @@ def load(path, **kwargs):
             (``FllError``, a ValueError, naming the file, line and token).
         TypeError: ``path`` is not a str or os.PathLike, or a keyword the reader lacks.
     """
-    return _loader(_suffix(path, "path"))(pathlib.Path(os.fspath(path)), **kwargs)
+    suffix = _suffix(path, "path")
+    loader = _loader(suffix)
+    known = inspect.signature(loader).parameters
+    for k in kwargs:
+        if k not in known or k == "path_or_text":
+            raise TypeError(f"{loader.__name__} ({suffix} files) takes no keyword {k!r}")
+    return loader(pathlib.Path(os.fspath(path)), **kwargs)
 
 
 def save(engine, path, params=None) -> str:
