@@ -1327,7 +1327,10 @@ def main(argv=None) -> int:
             (f"Machine: {tag}. Run {utc_now()}. Command: `{cmd_mot}` (PYTHON: a NumPy "
              "1.23.5 environment with py-motmetrics 1.4.0, DIR: TrackEval at 12c8791; see "
              "`benchmarks/mot_oracles.py`). Load average at the start "
-             f"{load0[0]:.1f}, at the end {load1[0]:.1f}."), "",
+             f"{load0[0]:.1f}, at the end {load1[0]:.1f}"
+             + (" (the CPU was shared with other jobs: absolute times are pessimistic, the "
+                "ratios, measured in the same run, fairer)."
+                if load0[0] >= (os.cpu_count() or 1) / 2 else ".")), "",
             (f"Sequence: {mot_info['frames']} frames, {MOT_OBJECTS} people walking "
              f"({mot_info['gt_rows']} ground-truth rows, {mot_info['hyp_rows']} tracker rows: "
              "4 px box noise, 10 % misses, id changes, false positives; "
