@@ -85,6 +85,26 @@ def test_png_every_filter_equals_opencv(tmp_path, shape, bits):
     np.testing.assert_array_equal(got, want)
 
 
+def test_png_palette_equals_opencv(tmp_path):
+    import cv2
+
+    rng = np.random.default_rng(4)
+    palette = rng.integers(0, 256, (7, 3)).astype(np.uint8)
+    idx = rng.integers(0, 7, (13, 10)).astype(np.uint8)
+    data = bytearray(_encode_png(idx, rng.integers(0, 5, 13)))
+    data[25] = 3  # colour type: palette (IHDR byte 9), then a PLTE chunk before IDAT
+    body = palette.tobytes()
+    plte = struct.pack(">I", len(body)) + b"PLTE" + body + struct.pack(
+        ">I", zlib.crc32(b"PLTE" + body))
+    ihdr_crc = zlib.crc32(bytes(data[12:29]))
+    data[29:33] = struct.pack(">I", ihdr_crc)
+    path = tmp_path / "pal.png"
+    path.write_bytes(bytes(data[:33]) + plte + bytes(data[33:]))
+    np.testing.assert_array_equal(_png.read_png(path),
+                                  cv2.cvtColor(cv2.imread(str(path)), cv2.COLOR_BGR2RGB))
+    np.testing.assert_array_equal(_png.read_png(path), palette[idx])
+
+
 def test_png_real_kinect_frame_equals_opencv():
     import cv2
 

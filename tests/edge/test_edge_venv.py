@@ -140,6 +140,10 @@ def test_venv_holds_only_numpy_onnxruntime_and_ds_jax(venv):
     assert "CPUExecutionProvider" in r.stdout
     r = _edge(venv, "--version")
     assert r.stdout.startswith("ds-jax-edge ")
+    script = venv[0].parent / "ds-jax-edge"  # the wheel's console script
+    r = subprocess.run([str(script), "--version"], capture_output=True, text=True, timeout=60,
+                       check=False, cwd=str(script.parent))
+    assert r.returncode == 0 and r.stdout.startswith("ds-jax-edge "), r.stderr[-1000:]
 
 
 def test_exporters_refused_clearly_in_the_edge_install(venv):
