@@ -50,6 +50,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="comma-separated stages (default: %(default)s)")
     p.add_argument("--base", default="tuned", choices=("tuned", "design", "learned"),
                    help="starting controllers of the kinematic stage (default: %(default)s)")
+    p.add_argument("--leader-speed", type=float, default=None, metavar="M_S",
+                   help="start the kinematic stage with the leader's vx universe scaled to "
+                        "[0, M_S] m/s (the learned UNIVERSE_BOUNDS entry; default: the base's)")
     p.add_argument("--generations", type=int, default=30)
     p.add_argument("--population", type=int, default=64)
     p.add_argument("--courses", type=int, default=64)
@@ -68,6 +71,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--budget-s", type=float, default=None,
                    help="stop a learning stage after the generation that passes this many "
                         "seconds (rerun to go on)")
+    p.add_argument("--finish-on-budget", action="store_true",
+                   help="when --budget-s stops a learning stage, export what it has and go on "
+                        "to the next stage")
     p.add_argument("--seed", type=int, default=0)
     return p
 
@@ -79,8 +85,10 @@ def _stop_after(budget_s, t0):
     return on_generation
 
 
-def _learn_stage(fleet, folder, lc, setup, base, budget_s, t0) -> bool:
-    """True when the stage finished (its export exists)."""
+def _learn_stage(fleet, folder, lc, setup, base, budget_s, t0, finish=False) -> bool:
+    """True when the stage finished (its export exists). ``finish``: when the budget stops
+    it, export what it has (the stage counts as done at that many generations; a rerun with
+    a larger ``--generations`` goes on from the checkpoint)."""
     if (folder / "config.json").exists() and (folder / "learn.json").exists():
         doc = json.loads((folder / "learn.json").read_text())
         if doc.get("summary") and len(doc.get("history", [])) >= lc.generations:
@@ -91,7 +99,10 @@ def _learn_stage(fleet, folder, lc, setup, base, budget_s, t0) -> bool:
     except _Budget as b:
         print(f"{folder.name}: stopped after generation {b.args[0]} (budget); rerun to go on",
               flush=True)
-        return False
+        if not finish:
+            return False
+        res = fleet.learn(folder, lc._replace(generations=int(b.args[0])), setup, base=base,
+                          progress=False)
     for split in ("val", "test"):
         for who in ("base", "learned"):
             s = res.summary.get(who, {}).get(split)
@@ -136,6 +147,24 @@ def _evaluate(fleet, study, out, result_dir, quick, n_courses):
     return doc
 
 
+def _with_leader_speed(fleet, study, variant, speed):
+    """The variant's ``(params, cfg, fcfg)`` with the leader's vx universe at [0, speed]."""
+    import numpy as np
+
+    p, c, f = study.flight_settings(variant)
+    space = fleet.make_space(p, c)
+    j = space.labels.index("universe.leader_position.out0")
+    u = j - (space.size - len(space.universe_pos))
+    lo, hi = float(space.universe_lo[u]), float(space.universe_hi[u])
+    if not lo <= speed <= hi:
+        raise SystemExit(f"--leader-speed: expected a value in [{lo:g}, {hi:g}] m/s, got {speed}")
+    x0 = float(np.asarray(p.leader_position.outputs[0].range)[1])
+    th = np.zeros(space.size)
+    th[j] = (speed - x0) / (hi - lo)
+    p, c = fleet.theta_to_params(space, th)
+    return p, c, f
+
+
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     import jax
@@ -162,8 +191,11 @@ def main(argv=None) -> int:
                                 seed=args.seed)
         setup = fleet.learn_setup("kinematic")
     result = None
+    base = args.base if args.leader_speed is None else _with_leader_speed(
+        fleet, study, args.base, args.leader_speed)
     if "kinematic" in stages:
-        if not _learn_stage(fleet, out / "kinematic", kin, setup, args.base, args.budget_s, t0):
+        if not _learn_stage(fleet, out / "kinematic", kin, setup, base, args.budget_s, t0,
+                            args.finish_on_budget):
             return 0
         result = out / "kinematic"
     if "mjx" in stages and args.mjx_generations > 0:
@@ -175,7 +207,8 @@ def main(argv=None) -> int:
                            courses=args.mjx_courses, val_courses=args.mjx_courses,
                            test_courses=min(args.test_courses, 64))
         base = fleet.load_learned(out / "kinematic")
-        if not _learn_stage(fleet, out / "mjx", mlc, msetup, base, args.budget_s, t0):
+        if not _learn_stage(fleet, out / "mjx", mlc, msetup, base, args.budget_s, t0,
+                            args.finish_on_budget):
             return 0
         result = out / "mjx"
     if "evaluate" in stages:
