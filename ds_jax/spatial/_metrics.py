@@ -863,10 +863,11 @@ def mot_metrics(gt_frames, gt_ids, gt_features, hyp_frames, hyp_ids, hyp_feature
                 a, b = int(pa[k]), int(pb[k])
                 g, h = int(gix[a]), int(hix[b])
                 # 3. mismatch: py-motmetrics' SWITCH (and ASCEND), TRANSFER (and MIGRATE)
-                switch = last_h[g] >= 0 and last_h[g] != h and fr - last_seen[g] <= mst
-                ascend = switch and last_o[h] < 0
-                transfer = last_o[h] >= 0 and last_o[h] != g
-                migrate = transfer and last_h[g] < 0
+                lh, lo = int(last_h[g]), int(last_o[h])
+                switch = lh >= 0 and lh != h and fr - int(last_seen[g]) <= mst
+                ascend = switch and lo < 0
+                transfer = lo >= 0 and lo != g
+                migrate = transfer and lh < 0
                 sw += switch
                 n_asc += ascend
                 n_tr += transfer
