@@ -29,6 +29,7 @@ from ._engine import DEFUZZIFIERS, State
 from ._errors import FllError
 from ._explain import Explanation, OutputSets, RuleActivation, explain
 from ._expr import Expression, parse_expression
+from ._fcl import load_fcl, write_fcl
 from ._fis import load_fis, write_fis
 from ._fit import (
     TRAINABLE,
@@ -84,6 +85,7 @@ __all__ = [
     "genfis",
     "init_state",
     "load",
+    "load_fcl",
     "load_fis",
     "load_fll",
     "mackey_glass",
@@ -97,6 +99,7 @@ __all__ = [
     "parse_expression",
     "read_fld",
     "save",
+    "write_fcl",
     "write_fis",
     "write_fll",
 ]

@@ -68,32 +68,29 @@ _DEFAULT_RESOLUTION = {"fuzzylite6": 100, "fuzzylite8": 1000}  # fuzzylite C++ 6
 # ---------------------------------------------------------------------------- text to statements
 
 
+_COMMENT_OPEN = re.compile(r"\(\*|/\*|//|#")
+
+
 def _strip_comments(text: str) -> str:
-    """``text`` with every comment replaced by spaces (line breaks kept, so lines count)."""
-    out, i, n, line = [], 0, len(text), 1
-    while i < n:
-        c = text[i]
-        two = text[i:i + 2]
-        if two in ("(*", "/*"):
-            close = "*)" if two == "(*" else "*/"
-            j = text.find(close, i + 2)
-            if j < 0:
-                raise FllError(f"comment {two} is never closed by {close}", line, two)
-            body = text[i:j + 2]
-            out.append("".join("\n" if ch == "\n" else " " for ch in body))
-            line += body.count("\n")
-            i = j + 2
-        elif two == "//" or c == "#":
-            j = text.find("\n", i)
-            j = n if j < 0 else j
-            out.append(" " * (j - i))
-            i = j
+    """``text`` with every comment replaced by spaces (line breaks kept, so lines count).
+    Linear time: each comment's end is found with one ``str.find``."""
+    parts, pos = [], 0
+    while (m := _COMMENT_OPEN.search(text, pos)) is not None:
+        a, two = m.start(), m.group(0)
+        if two in ("//", "#"):
+            b = text.find("\n", a)
+            b = len(text) if b < 0 else b
         else:
-            if c == "\n":
-                line += 1
-            out.append(c)
-            i += 1
-    return "".join(out)
+            close = "*)" if two == "(*" else "*/"
+            b = text.find(close, a + 2)
+            if b < 0:
+                raise FllError(f"comment {two} is never closed by {close}",
+                               text.count("\n", 0, a) + 1, two)
+            b += 2
+        parts += [text[pos:a], re.sub(r"[^\n]", " ", text[a:b])]
+        pos = b
+    parts.append(text[pos:])
+    return "".join(parts)
 
 
 def _head(s: str) -> str:
@@ -114,7 +111,13 @@ def _statements(text: str):
 
     Also returns, for each statement that spans lines, its first line -> the ``(line,
     text)`` of its pieces (to name the line of a token in an error)."""
-    out, pending, spans = [], None, {}
+    out, pending, spans = [], None, {}  # pending: the pieces of an unended statement
+
+    def flush():
+        out.append((pending[0][0], " ".join(p for _, p in pending)))
+        if len(pending) > 1:
+            spans[pending[0][0]] = pending
+
     for ln, raw in enumerate(text.splitlines(), start=1):
         if raw.lstrip().startswith("%"):  # fuzzylite skips such lines
             continue
@@ -124,24 +127,23 @@ def _statements(text: str):
             ended = k < len(pieces) - 1
             if pending is not None:
                 if k == 0 and s and (_head(s) in _STATEMENTS or _head(s) in ("AND", "OR")):
-                    out.append(pending)
+                    flush()
                     pending = None
                 else:
                     if s:
-                        spans.setdefault(pending[0], [pending]).append((ln, s))
-                        pending = (pending[0], f"{pending[1]} {s}")
+                        pending.append((ln, s))
                     if ended:
-                        out.append(pending)
+                        flush()
                         pending = None
                     continue
             if not s:
                 continue
             if not ended and _head(s) in ("TERM", "RULE"):
-                pending = (ln, s)
+                pending = [(ln, s)]
             else:
                 out.append((ln, s))
     if pending is not None:
-        out.append(pending)
+        flush()
     return out, spans
 
 
@@ -611,6 +613,8 @@ def format_fcl(structure: Structure, params, fuzzylite_compatible: bool = False)
                            or any(v.lock_range for v in S.inputs)):
         problems.append("fuzzylite 5 locking semantics (the engine was read as FLL 5.x); FCL "
                         "is read with fuzzylite 6 semantics")
+    for name, _ in getattr(S, "hedges", ()):
+        problems.append(f"formula hedge {name!r} (FCL has no spelling for HedgeFunction)")
     default_res = _DEFAULT_RESOLUTION[S.semantics]
     lines = ["//Code automatically generated with ds_jax.", "",
              f"FUNCTION_BLOCK {S.name}".rstrip(), "", "VAR_INPUT"]
