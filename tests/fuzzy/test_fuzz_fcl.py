@@ -1,9 +1,11 @@
 """Property-based fuzzing of the FCL reader: every input loads or raises FllError.
 
-Inputs: random text and bytes; mutations (test_fuzz_fll's: tokens deleted, duplicated or
-replaced, numbers replaced by extreme values, lines deleted, duplicated and shuffled, then
-FCL keywords and punctuation dropped in) of fuzzylite C++ main's ``.fcl`` examples (in
-../shared/data, skipped when absent) and of test_fcl's IEC-syntax engines. The contract
+Inputs: random text and bytes; FCL keyword soup; mutations of fuzzylite C++ main's
+``.fcl`` examples (in ../shared/data, left out when absent) and of test_fcl's IEC-syntax
+engines: test_fuzz_fll's (tokens deleted, duplicated or replaced, numbers replaced by
+extreme values, lines deleted, duplicated and shuffled) with FCL keywords and punctuation
+dropped in, or only numbers replaced (extreme values, random floats), which keeps most
+mutants loadable so the writer meets odd values. The contract
 (docs/fuzzy.md, "FCL"): ``load_fcl`` returns an engine or raises ``FllError`` -- never
 another exception type -- without compiling; whatever loads, ``write_fcl`` writes, and
 the text loads back into the same engine (bitwise parameters) and writes the same text.
@@ -130,27 +132,10 @@ def test_keyword_soup_after_function_block(words):
 
 
 @FUZZ
-@given(_mutants(OURS))
-def test_mutated_iec_engines(case):
-    eng = _engine_or_fll_error(_fcl_mutate(*case))
-    if eng is not None:
-        _round_trips(eng)
-
-
-@FUZZ
-@given(_mutants(FUZZYLITE))
-def test_mutated_fuzzylite_engines(case):
-    if not FUZZYLITE:
-        pytest.skip("fuzzylite-main examples not found")
-    eng = _engine_or_fll_error(_fcl_mutate(*case), duplicate_terms="first")
-    if eng is not None:
-        _round_trips(eng, duplicate_terms="first")
-
-
-@FUZZ
-@given(_mutants(OURS + FUZZYLITE))
-def test_numbers_mutated(case):
-    eng = _engine_or_fll_error(_number_mutate(*case), duplicate_terms="first")
+@given(_mutants(OURS + FUZZYLITE), st.sampled_from([_fcl_mutate, _number_mutate]))
+def test_mutated_engines(case, mutate):
+    # duplicate_terms="first": fuzzylite's juggler (the IEC engines have no duplicates)
+    eng = _engine_or_fll_error(mutate(*case), duplicate_terms="first")
     if eng is not None:
         _round_trips(eng, duplicate_terms="first")
 
