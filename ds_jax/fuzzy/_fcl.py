@@ -95,7 +95,7 @@ def _strip_comments(text: str) -> str:
 
 def _head(s: str) -> str:
     """The statement keyword of ``s`` (upper case), ``AND``/``OR`` only before ``:``."""
-    m = re.match(r"[A-Za-z_]+", s)
+    m = re.match(r"[A-Za-z0-9_.]+", s)  # a whole word: 'VAR1 : REAL' is no VAR
     if not m:
         return ""
     word = m.group(0).upper()
@@ -304,6 +304,7 @@ class _Reader:
         if name in self.described:
             raise FllError(f"a second {head} block for the same variable", ln, name)
         self.described.add(name)
+        v.block_line = ln
         return v
 
     # ---- statements of FUZZIFY / DEFUZZIFY
@@ -434,6 +435,11 @@ class _Reader:
 
     # ---- the engine
     def build(self):
+        for v in self.outputs:  # the FLL builder's message would say 'range:'
+            if v.defuzzifier in _fll.INTEGRAL_DEFUZZIFIERS and v.range_line is None:
+                raise FllError(f"output {v.name!r} is defuzzified by {v.defuzzifier}, which "
+                               "integrates over its range: give RANGE := (lo .. hi) in its "
+                               "DEFUZZIFY block", v.block_line, v.name)
         names = set(self.declared)
         for v in self.inputs + self.outputs:
             names.update(t.name for t, _ in v.terms)

@@ -358,6 +358,7 @@ BAD = [  # (text, line, token, part of the message)
     (HEAD + BODY.replace("DEFUZZIFY y\n", "DEFUZZIFY y\nDEFAULT := 0 | KEEP;\n"), 9, "KEEP",
      "NC"),
     (HEAD + BODY.replace("DEFUZZIFY y\n", "FUZZIFY y\n"), 8, "y", "use DEFUZZIFY"),
+    (HEAD + BODY.replace("COGS", "COG"), 8, "y", "give RANGE := (lo .. hi)"),
 ]
 
 
@@ -375,6 +376,18 @@ def test_errors_name_file_line_and_token(tmp_path, text, line, token, message):
     with pytest.raises(FllError) as info:  # as text: the same line and token, no file
         fuzzy.load_fcl(text)
     assert (info.value.line, info.value.token) == (line, token)
+
+
+def test_names_that_start_like_keywords():
+    text = ("FUNCTION_BLOCK e\nVAR_INPUT\nVAR1 : REAL;\nEND_VAR\nVAR_OUTPUT\nTERM2 : REAL;\n"
+            "END_VAR\nFUZZIFY VAR1\nRANGE := (0 .. 1);\nTERM RULE3 := (0, 0) (1, 1);\n"
+            "END_FUZZIFY\nDEFUZZIFY TERM2\nTERM b := 1;\nMETHOD : COGS;\nEND_DEFUZZIFY\n"
+            "RULEBLOCK r\nRULE 1 : IF VAR1 IS RULE3\nTHEN TERM2 IS b;\nEND_RULEBLOCK\n"
+            "END_FUNCTION_BLOCK\n")
+    eng = fuzzy.load_fcl(text)
+    assert (eng.input_names, eng.output_names) == (("VAR1",), ("TERM2",))
+    assert eng.structure.inputs[0].terms[0].name == "RULE3"
+    assert eng.n_rules == 1
 
 
 def test_foreign_files_are_refused_without_quoting_them(tmp_path):
