@@ -27,7 +27,9 @@ AssPr and LocA averaged weighted by each sequence's TP.
 Frames of at most :data:`~ds_jax.spatial._metrics.SMALL_ASSIGNMENT` pairs are solved as
 the frame's full matrix by ``scipy.optimize.linear_sum_assignment``, as TrackEval does (same
 choice among equal-score matchings); larger ones per connected component of the pairs.
-Memory: about 40 bytes per kept pair over the whole sequence (both passes need them).
+Memory: 40 bytes per kept pair are held over the whole sequence (both passes need them);
+the peak while the scores are computed is about 190 bytes per kept pair (measured: 61,971
+pairs of a 1,000-frame, 50-object sequence, 11.7 MB over ``hota=False``).
 """
 
 from __future__ import annotations
@@ -158,12 +160,15 @@ class _HOTAPairs:
                 m_sims.append(sim[sl][k])
         mc_codes = np.concatenate(m_codes) if m_codes else np.zeros(0, np.int64)
         ms = np.concatenate(m_sims) if m_sims else np.zeros(0)
-        hit = ms[:, None] >= HOTA_ALPHAS[None, :] - _EPS  # (K, 19)
-        tp = hit.sum(0).astype(float)
-        loca = np.maximum(1e-10, (ms[:, None] * hit).sum(0)) / np.maximum(1e-10, tp)
+        thr = HOTA_ALPHAS - _EPS  # TrackEval: S >= alpha - eps
+        srt = np.sort(ms)
+        first = np.searchsorted(srt, thr, side="left")  # the TPs at each alpha: srt[first:]
+        tp = (srt.size - first).astype(float)
+        csum = np.concatenate([[0.0], np.cumsum(srt)])
+        loca = np.maximum(1e-10, csum[-1] - csum[first]) / np.maximum(1e-10, tp)
         u, inv = np.unique(mc_codes, return_inverse=True)
-        cnt = np.stack([np.bincount(inv, weights=hit[:, j], minlength=u.size)
-                        for j in range(nal)], axis=1) if u.size else np.zeros((0, nal))
+        cnt = np.stack([np.bincount(inv, weights=ms >= t, minlength=u.size) for t in thr],
+                       axis=1) if u.size else np.zeros((0, nal))
         g, h = gc[u // self.nh][:, None], hc[u % self.nh][:, None]
         c2 = cnt * cnt
         div = np.maximum(1.0, tp)

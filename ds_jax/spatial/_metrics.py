@@ -65,9 +65,9 @@ co-occurrence counts are sparse (one entry per (gt id, hyp id) pair that ever ma
 within the threshold), matched per component the same way. Memory is therefore linear in
 the rows and in the valid pairs: about 25 bytes per valid pair of a frame, 16 per
 co-occurring id pair; HOTA keeps its pairs (similarity > 0) of the whole sequence for
-its second pass, about 40 bytes each (``hota=False`` skips them), and the event log holds
-about 180 bytes per event when asked for. Limits (``ValueError`` beyond them, exit status 2
-from the CLI):
+its second pass, about 190 bytes each at the peak (``hota=False`` skips them), and the
+event log holds about 180 bytes per event when asked for. Limits (``ValueError`` beyond
+them, exit status 2 from the CLI):
 :data:`MAX_PAIRS_PER_FRAME` valid pairs in one frame (10 million, e.g. thousands of boxes
 stacked on one spot), :data:`MAX_ID_PAIRS` co-occurring id pairs (20 million), frame and id
 magnitudes up to 2**53. Time grows with the overlapping pairs (20,000 scattered boxes in
