@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import importlib
 import inspect
 import os
 import pathlib
 
-FORMATS = {".fll": "fuzzylite Language", ".fis": "MATLAB Fuzzy Logic Toolbox",
-           ".fcl": "IEC 61131-7 Fuzzy Control Language"}
+# suffix -> (module of this package, reader, writer), imported when first used: FLL,
+# MATLAB Fuzzy Logic Toolbox, IEC 61131-7 Fuzzy Control Language
+FORMATS = {".fll": ("_api", "load_fll", "write_fll"), ".fis": ("_fis", "load_fis", "write_fis"),
+           ".fcl": ("_fcl", "load_fcl", "write_fcl")}
 
 
 def _suffix(path, what: str) -> str:
@@ -21,32 +24,9 @@ def _suffix(path, what: str) -> str:
     return suffix
 
 
-def _loader(suffix):
-    if suffix == ".fll":
-        from ._api import load_fll
-
-        return load_fll
-    if suffix == ".fis":
-        from ._fis import load_fis
-
-        return load_fis
-    from ._fcl import load_fcl
-
-    return load_fcl
-
-
-def _writer(suffix):
-    if suffix == ".fll":
-        from ._api import write_fll
-
-        return write_fll
-    if suffix == ".fis":
-        from ._fis import write_fis
-
-        return write_fis
-    from ._fcl import write_fcl
-
-    return write_fcl
+def _function(suffix: str, which: int):
+    module, *names = FORMATS[suffix]
+    return getattr(importlib.import_module(f".{module}", __package__), names[which])
 
 
 def load(path, **kwargs):
@@ -62,7 +42,7 @@ def load(path, **kwargs):
         TypeError: ``path`` is not a str or os.PathLike, or a keyword the reader lacks.
     """
     suffix = _suffix(path, "path")
-    loader = _loader(suffix)
+    loader = _function(suffix, 0)
     known = inspect.signature(loader).parameters
     for k in kwargs:
         if k not in known or k == "path_or_text":
@@ -76,7 +56,7 @@ def save(engine, path, params=None) -> str:
     hold (nothing is written then)."""
     from .._util import atomic_text
 
-    writer = _writer(_suffix(path, "path"))
+    writer = _function(_suffix(path, "path"), 1)
     text = writer(engine) if params is None else writer(engine, params)
     atomic_text(path, text)
     return text

@@ -521,3 +521,5 @@ def test_load_dispatches_on_suffix(tmp_path):
             fuzzy.load(tmp_path / bad)
     with pytest.raises(TypeError, match="path must be a str or os.PathLike"):
         fuzzy.load(3)
+    with pytest.raises(TypeError, match=r"load_fis \(.fis files\) takes no keyword 'dialect'"):
+        fuzzy.load(tmp_path / "e.fis", dialect=5)
