@@ -271,13 +271,15 @@ def _figures(folder: pathlib.Path, virtual: dict, batch_res: dict, classic_res: 
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     files = []
     g = np.load(folder / "virtual_grid.npz")
     pts, obs, conf = g["points"], g["observed"], g["confidence"]
     # Figs. 20-21: predicted grid, observed voxels, confidence
     fig = plt.figure(figsize=(11, 5))
-    for k, (title, colour) in enumerate((("observed voxels (Fig. 20 style)", obs.astype(float)),
+    for k, (title, colour) in enumerate((("observed voxels, yellow (Fig. 20 style)",
+                                          obs.astype(float)),
                                          ("confidence (Fig. 21 style)", conf))):
         ax = fig.add_subplot(1, 2, k + 1, projection="3d")
         sc = ax.scatter(pts[::3, 0], pts[::3, 1], pts[::3, 2], c=colour[::3], s=1,
@@ -291,6 +293,8 @@ def _figures(folder: pathlib.Path, virtual: dict, batch_res: dict, classic_res: 
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
         ax.set_zlabel("z [m]")
+        for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+            axis.set_major_locator(MaxNLocator(5))
         ax.set_box_aspect((1, 1, 1))
         if k:
             fig.colorbar(sc, ax=ax, shrink=0.6, label="confidence (1 = observed)")
