@@ -189,7 +189,7 @@ class _Reader:
         self.blocks: list = []
         self.accu_set: dict = {}  # output name -> (S-norm, line, where)
         self.block_accu: dict = {}  # block index -> (S-norm, line)
-        self.rule_words: list = []  # per block: [(tokens, line)] normalised
+        self.rule_words: list = []  # per block: [(rule text, line)] as written
         self.n_rules = 0
         self.spans: dict = {}  # first line -> pieces of statements spanning lines
 

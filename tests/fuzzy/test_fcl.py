@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 
 from ds_jax import fuzzy
-from ds_jax.fuzzy import FllError
+from ds_jax.fuzzy import FllError, _fll
 
 from ..conftest import DATA, data_path
 
@@ -41,14 +41,16 @@ def _rel_paths(root: pathlib.Path, suffix: str, skip_original=True):
 
 
 def _plain(S):
-    """``S`` without what FCL does not keep: descriptions, and a weighted type that FCL's
+    """``S`` without what FCL does not keep: descriptions, a weighted type that FCL's
     COGS infers from the terms (TakagiSugeno when all are Constant/Linear/Function,
-    Tsukamoto when none is) spelled Automatic."""
+    Tsukamoto when none is) spelled Automatic, and the resolution of an output whose
+    defuzzifier has no use for it."""
     def out(v):
         tsk = {t.kind in TSK for t in v.terms}
         inferred = "TakagiSugeno" if tsk == {True} else "Tsukamoto" if tsk == {False} else None
         wt = "Automatic" if v.weighted_type == inferred else v.weighted_type
-        return dataclasses.replace(v, weighted_type=wt, description="")
+        res = v.resolution if v.defuzzifier in _fll.INTEGRAL_DEFUZZIFIERS else 0
+        return dataclasses.replace(v, weighted_type=wt, description="", resolution=res)
 
     return dataclasses.replace(
         S, description="", inputs=tuple(dataclasses.replace(v, description="") for v in S.inputs),
@@ -168,9 +170,12 @@ def _all_fll():
 def test_every_fuzzylite_engine_round_trips(ver, rel):
     if ver == "missing":
         data_path("fuzzylite")
-    eng = fuzzy.load_fll(data_path("fuzzylite", ver, rel), duplicate_terms="first")
-    back = fuzzy.load_fcl(fuzzy.write_fcl(eng), duplicate_terms="first")
-    _same_engine(back, eng)
+    for semantics in ("fuzzylite6", "fuzzylite8"):  # 8: other default resolution
+        eng = fuzzy.load_fll(data_path("fuzzylite", ver, rel), duplicate_terms="first",
+                             semantics=semantics)
+        back = fuzzy.load_fcl(fuzzy.write_fcl(eng), duplicate_terms="first",
+                              semantics=semantics)
+        _same_engine(back, eng)
 
 
 def test_round_trip_outputs_identical_under_both_semantics():
