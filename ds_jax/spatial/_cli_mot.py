@@ -62,17 +62,19 @@ def add_parsers(subparsers) -> None:
     It sets ``mot_handler`` in the namespace; call :func:`handle` with the parsed namespace.
     """
     p = subparsers.add_parser(
-        "mot", help="CLEAR-MOT (MOTA, MOTP, ID switches) and IDF1 of HYP against GT",
+        "mot", help="CLEAR-MOT (MOTA, MOTP, ID switches), IDF1 and HOTA of HYP against GT",
         description="Multi-object tracking metrics of HYP against GT (MOTChallenge CSV "
-                    "files): CLEAR-MOT (Bernardin & Stiefelhagen 2008) and IDF1 (Ristani et "
-                    "al. 2016).")
+                    "files): CLEAR-MOT (Bernardin & Stiefelhagen 2008), IDF1 (Ristani et "
+                    "al. 2016), py-motmetrics' identity events and HOTA (Luiten et al. 2021, "
+                    "TrackEval's definitions).")
     p.add_argument("gt", metavar="GT", help="ground truth, MOTChallenge CSV")
     p.add_argument("hyp", metavar="HYP", help="tracker output, MOTChallenge CSV")
     p.add_argument("--distance", choices=DISTANCES, default="iou",
                    help="iou: boxes, match when IoU >= THRESHOLD; euclidean: x, y, z "
                         "columns, match within THRESHOLD metres (default: %(default)s)")
     p.add_argument("--threshold", type=_threshold, default=0.5, metavar="T",
-                   help="minimum IoU or maximum distance (default: %(default)s)")
+                   help="minimum IoU or maximum distance; for euclidean also HOTA's distance "
+                        "of zero similarity, max(0, 1 - d / T) (default: %(default)s)")
     p.add_argument("--frames", type=positive_int, default=None, metavar="N",
                    help="the sequence has frames 1..N; frames without rows count in "
                         "num_frames (default: the frames that have rows)")
