@@ -80,12 +80,14 @@ HEDGE_CODES = {0.01: ("seldom",), 0.05: ("somewhat",), 0.2: ("very",), 0.3: ("ex
                0.4: ("very", "very"), 0.99: ("any",)}
 _TOL = 1e-6  # fuzzylite's Op::isEq tolerance, used for the codes
 
-_MF = re.compile(r"^'([^']*)'\s*:\s*'([^']*)'\s*,\s*\[(.*)\]$")
+# quotes optional, as fuzzylite reads them (its exporter writes 'binarymf,[...] unclosed)
+_MF = re.compile(r"^'?([^':]*)'?\s*:\s*'?([^',]*)'?\s*,\s*\[(.*)\]$")
 _RULE = re.compile(r"^([^,]*),([^(:]*)\(([^)]*)\)\s*:\s*(\S+)$")
 _SECTION = re.compile(r"^\[(System|Input(\d+)|Output(\d+)|Rules)\]$")
 _NUM_SPLIT = re.compile(r"[\s,;]+")
+# DisableStructuralChecks: an editing flag newer MATLAB writes (no effect on inference)
 _SYSTEM_KEYS = ("Name", "Type", "Version", "NumInputs", "NumOutputs", "NumRules", "AndMethod",
-                "OrMethod", "ImpMethod", "AggMethod", "DefuzzMethod")
+                "OrMethod", "ImpMethod", "AggMethod", "DefuzzMethod", "DisableStructuralChecks")
 _TYPES = ("mamdani", "sugeno", "tsukamoto", "inverse tsukamoto", "hybrid", "unknown", "")
 
 

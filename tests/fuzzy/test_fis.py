@@ -443,7 +443,8 @@ def test_sugeno_by_hand():
 def test_matlab_layout_variants():
     """Spaces around '=', % and # comments, MATLAB's zero padding of parameters, repeated
     MF keys (in file order, as fuzzylite), fuzzylite's extension keys."""
-    text = ("% a MATLAB comment\n[System]\nName = 'v' # trailing\nDefuzzMethod = 'centroid'"
+    text = ("% a MATLAB comment\n[System]\nName = 'v' # trailing\nDisableStructuralChecks=0\n"
+            "DefuzzMethod = 'centroid'"
             "\nAggMethod='max'\nImpMethod='min'\n[Input1]\nName = 'x'\nRange = [0 1]\n"
             "MF1='a':'gaussmf',[0.2 0.5 0 0]\nMF1='b':'gbellmf',[1 2 3 0]\n"
             "[Output1]\nName='y'\nRange=[0 1]\nDefault=0.5\nLockPrevious=0\nEnabled=1\n"
@@ -523,3 +524,15 @@ def test_load_dispatches_on_suffix(tmp_path):
         fuzzy.load(3)
     with pytest.raises(TypeError, match=r"load_fis \(.fis files\) takes no keyword 'dialect'"):
         fuzzy.load(tmp_path / "e.fis", dialect=5)
+
+
+def test_fuzzylites_unclosed_binarymf_quote():
+    """fuzzylite's FisExporter writes ``'binarymf,[...]`` (a quote missing); its importer,
+    which drops quotes, reads it, and so does load_fis."""
+    if "Binary" not in fuzzy.KINDS:
+        pytest.skip("the Binary term is not in this build")
+    eng = fuzzy.load_fis(TINY.replace("MF2='hi':'trimf',[0 1 1]", "MF2='hi':'binarymf,[0.5 1]"))
+    t = eng.structure.inputs[0].terms[1]
+    assert (t.name, t.kind) == ("hi", "Binary")
+    np.testing.assert_array_equal(eng.params.inputs[0].terms[1], [0.5, 1.0, 1.0])
+    assert "MF2='hi':'binarymf',[0.5 1.0]" in fuzzy.write_fis(eng)
