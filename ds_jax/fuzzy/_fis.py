@@ -25,7 +25,7 @@ import numpy as np
 from . import _fll, _terms
 from ._errors import FllError
 from ._expr import parse_expression
-from ._structure import Conclusion, Operator, Proposition, Rule, check_semantics
+from ._structure import Conclusion, Operator, Proposition, Rule, Term, check_semantics
 
 FIS_SUFFIXES = (".fis",)
 MAX_TEXT = _fll.MAX_TEXT
@@ -73,8 +73,6 @@ MF_TYPES = {
     "rectmf": ("Rectangle", None),
     "spikemf": ("Spike", None),
 }
-_MATLAB_TYPES = ("trimf", "trapmf", "gaussmf", "gauss2mf", "gbellmf", "sigmf", "dsigmf",
-                 "psigmf", "zmf", "smf", "pimf", "constant", "linear")
 # fractional part of a rule code -> hedges (fuzzylite's FisImporter; .fis of MATLAB has none)
 HEDGE_CODES = {0.01: ("seldom",), 0.05: ("somewhat",), 0.2: ("very",), 0.3: ("extremely",),
                0.4: ("very", "very"), 0.99: ("any",)}
@@ -228,7 +226,7 @@ def _term(value, ln, n_inputs, var):
         except FllError as e:
             raise FllError(f"in function term {tname!r}: {e.base}", ln, e.token) from None
         var.formulas.append((tname, expr, ln))
-        return _fll.Term(tname, kind, expr), np.zeros((0,), np.float64)
+        return Term(tname, kind, expr), np.zeros((0,), np.float64)
     nums = [_fll._number(t, ln) for t in _NUM_SPLIT.split(body) if t]
     if order is not None:
         n = len(order)
@@ -245,7 +243,7 @@ def _term(value, ln, n_inputs, var):
         p = _terms.check_params(kind, tname, nums)
     except ValueError as e:
         raise FllError(str(e), ln, tname) from None
-    return _fll.Term(tname, kind), p
+    return Term(tname, kind), p
 
 
 def _variable(sec: _Section, position: int, n_inputs: int):
