@@ -18,8 +18,11 @@ Writes ``OUT/fleet_batch.json`` (per variant: the setup, per-flight records, the
 and ``OUT/fleet_batch.png`` (success and collision rates with intervals; the distribution
 of each flight's maximum distance deviation), and prints the table.
 
-Full run (H200, 2026-12-24, seed 2021, 1,024 MJX courses, docs/fleet.md): success 66.6 %
-tuned, 97.7 % learned; collisions 24.8 % tuned, 2.3 % learned.
+Full run (H200, 2026-12-24, seed 2021, 1,024 MJX courses, the study's batch, docs/fleet.md):
+success 66.6 % tuned, 97.7 % learned; collisions 24.8 % tuned, 2.3 % learned. Quick run
+(``--quick --variants design,tuned``, AMD EPYC 2 cores, 16 kinematic courses, reusing the
+quick report's cached chunks): success 0.0 % [0.0, 19.4] as designed, 56.2 % [33.2, 76.9]
+tuned; max deviation ≤ 0.20 m 0.0 % and 43.8 %.
 """
 
 from __future__ import annotations

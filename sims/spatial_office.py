@@ -13,8 +13,10 @@ Writes ``OUT/spatial/office.json`` (cached: a rerun computes nothing), ``OUT/off
 (Table II, frame counts, anticipation distances) and ``OUT/office_top_view.png`` (the circuit,
 the walkers and the frame with most alerts, Figs. 4-5 style), and prints Table II.
 
-Quick run (2-core CPU, 2026-12-24): ``python sims/spatial_office.py --quick --out /tmp/oq``;
-the full run's Table II is in the ``ds-jax reproduce --full`` report.
+Quick run (``--quick``, AMD EPYC 2 cores, 2026-12-24; the same part as the quick report's):
+230 frames (57 s of circuit), 21 recorded, 21 stops; Table II counts at 0/1/3/5 s 8/8/3/2
+(thesis, 1 h: 1/17/26/16). The full run (3 laps, 30 people, 10 Hz, 320 × 240) was not made
+on this CPU: its Table II is the ``ds-jax reproduce --full`` report's.
 """
 
 from __future__ import annotations

@@ -17,8 +17,11 @@ seed, radius error dr_mm, centre error dc_mm, observed share, fused points; tank
 ``OUT/tank_batch.png`` (|radius error| and observed share against the diameter, per
 placement), and prints the table.
 
-Quick run (2-core CPU, 2026-12-24): ``python sims/tank_batch.py --quick --out /tmp/tq`` →
-32 tanks; see docs/tank.md for the measured numbers of the full run.
+Full run (``python sims/tank_batch.py --out /tmp/tank_full``; AMD EPYC, 2 usable cores shared
+with other work, 2026-12-24): 324 tanks in 78.8 s, 11.7 tanks/s after the first chunk;
+|radius error| 5.3-5.9 mm on the 6 m tanks, 11-14 mm at 10 m, 18-19 mm at 14.6 m, 24-26 mm
+at 18.25 m (means over noise 0.5-2 × Table 1, outliers 0-10 %, 3 seeds); observed share
+12.9 % (6 m) falling to 6.4 % (18.25 m), the placement changing it by < 0.1 point.
 """
 
 from __future__ import annotations
