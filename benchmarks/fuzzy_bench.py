@@ -1260,6 +1260,52 @@ def compile_report(timeout: float) -> tuple[str, str]:
     return plain, md
 
 
+def sweep_report(args) -> int:
+    """``--sweep-only``: the float32 worker runs the sweep rows alone; section
+    ``fuzzy_bench:sweep`` (``fuzzy_bench:sweep-gpu`` with --gpu)."""
+    try:
+        n_sets, n_in = (int(v) for v in args.sweep_size.lower().split("x"))
+    except ValueError:
+        raise SystemExit(f"--sweep-size: expected SETSxINPUTS, got {args.sweep_size!r}") from None
+    path = Path(args.fis).resolve()
+    seed = fis_seed(BENCH_ID, args.seed)
+    spec = {"repeats": args.repeats, "chunk": args.chunk or 10**3,
+            "bench": {"path": str(path), "seed": seed, "n_max": n_in, "agree_n": 0,
+                      "single_n": 0, "evaluate_n": 0, "sizes": [], "chunked": [],
+                      "minor": [], "exact_sizes": []},
+            "sweep": {"sets": n_sets, "inputs": n_in, "seed": args.seed + 1}, "thesis": []}
+    load_start = os.getloadavg()
+    with tempfile.TemporaryDirectory(prefix="fuzzy_bench_") as tmp:
+        w = run_worker("float32", spec, args.worker_timeout, Path(tmp))
+    for e in w.get("errors", []):
+        print(f"FAILED {e}", file=sys.stderr)
+    headers = ["mode", "dtype", "N", "median", "inferences/s", "note"]
+    table = [[r["mode"], r["dtype"], fmt_count(r["n"]), fmt_seconds(r["median_s"]),
+              fmt_rate(r["throughput"]), r["note"]] for r in w["rows"]]
+    print(plain_table(headers, table))
+    check = w.get("checks", {}).get("sweep_batched", {})
+    print(f"checks: {json.dumps(w.get('checks', {}))}")
+    if not args.no_write:
+        meta = w.get("meta", {})
+        cmd = "python benchmarks/fuzzy_bench.py --sweep-only" + (" --gpu" if args.gpu else "")
+        ratio = check.get("rate_ratio_vs_batch")
+        body = (f"## Parameter sweeps at batch speed (issue 22)\n\n{utc_now()}, "
+                f"{args.device_tag or machine_summary()}; devices {meta.get('devices')}; "
+                f"load average at the start {load_start[0]:.2f}. Command: `{cmd}`. "
+                f"FIS {_rel(path)}, {n_sets} parameter sets (x(1+{SWEEP_EPS}U)) x {n_in} "
+                "inputs. Target: the vmapped make_batched_inference at >= 50 % of the batch "
+                "path's rate on the same number of rows (CPU), >= 3e8/s (H100)."
+                + (f" Measured: {100 * ratio:.0f} %." if ratio else "")
+                + f" Max |difference| to vmap(vmap(f)): "
+                  f"{check.get('max_abs_vs_vmap_vmap')}.\n\n"
+                + markdown_table(headers, table) + "\n")
+        out = Path(args.out) if args.out else DEFAULT_OUT
+        key = "fuzzy_bench:sweep-gpu" if args.gpu else "fuzzy_bench:sweep"
+        write_markdown_section(out, key, body)
+        print(f"[fuzzy_bench] wrote section {key} to {_rel(out)}", file=sys.stderr)
+    return 0 if not w.get("errors") else 1
+
+
 def main(argv: list[str] | None = None) -> int:
     global BENCH_PATH
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
@@ -1288,6 +1334,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--compile", action="store_true",
                     help="only the compile-time table (rules 100 .. 100,000, terms 10 .. "
                          "10,000), written to its own section")
+    ap.add_argument("--sweep-only", action="store_true",
+                    help="only the parameter-sweep rows (vmap(vmap(f)), vmap of "
+                         "make_batched_inference and the batch path on the same rows), "
+                         "float32, written to their own section")
+    ap.add_argument("--sweep-size", default="1000x1000", metavar="SETSxINPUTS",
+                    help="sets x inputs of --sweep-only (default: %(default)s)")
     # internal
     ap.add_argument("--compile-worker", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--rules", type=int, help=argparse.SUPPRESS)
@@ -1310,6 +1362,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"[fuzzy_bench] wrote section fuzzy_bench:compile to {_rel(out)}",
                   file=sys.stderr)
         return 0
+    if args.sweep_only and not args.worker:
+        return sweep_report(args)
     if args.worker:
         spec = json.loads(Path(args.spec).read_text())
         spec["dtype"] = args.dtype

@@ -19,8 +19,9 @@ Heights, ranges, defaults, infinite shoulders and zero scales never move.
 
 **The loss** (:func:`make_loss`) is the mean over outputs of the squared error divided by
 the target's variance on the training rows (so ``sqrt(loss)`` is the non-dimensional error
-index NDEI of a single output); an output that is NaN (no rule fired) counts as an error
-of the output's range width (its target standard deviation where the range is infinite).
+index NDEI of a single output); an output that is NaN (no rule fired) or infinite counts
+as an error of the output's range width (its target standard deviation where the range
+is infinite).
 
 **Hybrid learning** (Jang 1993, §IV): for Takagi-Sugeno outputs (Linear / Constant terms,
 WeightedAverage / WeightedSum) the outputs are affine in the consequent parameters for
@@ -279,26 +280,34 @@ def _loss_fn(g, space: ParamSpace, scale2, penalty):
     with ``m`` > 0 (m: (N,) row weights, 0 for padding)."""
 
     def residual(theta, X, Y):
-        # Rows with a NaN output (no rule fired; 0/0 in a defuzzifier) have NaN
+        # Rows with a NaN or infinite output (no rule fired; 0/0 in a defuzzifier) have NaN
         # gradients inside the engine even where their cotangent is 0, so they are
         # found first and evaluated at a row that is defined instead; their residual
         # is the constant penalty (and the constant error of their other outputs).
         p = space.to_params(theta)
         y0 = jax.lax.stop_gradient(g(p, X))
-        nan0 = jnp.isnan(y0)
+        nan0 = ~jnp.isfinite(y0)  # NaN (no rule fired) or an infinite Tsukamoto inverse
         bad = nan0.any(axis=1)
         ok_row = jnp.argmax(~bad)
         yhat = g(p, jnp.where(bad[:, None], X[ok_row], X))
         const = jnp.where(nan0, penalty, jnp.where(nan0, 0.0, y0) - Y)
-        live = jnp.where(jnp.isnan(yhat), penalty, jnp.where(jnp.isnan(yhat), 0.0, yhat) - Y)
+        nan1 = ~jnp.isfinite(yhat)
+        live = jnp.where(nan1, penalty, jnp.where(nan1, 0.0, yhat) - Y)
         return jnp.where(bad[:, None], const, live)
 
-    def loss(theta, X, Y, m):
+    def per_row(theta, X, Y):
         r = residual(theta, X, Y)
-        per = jnp.mean(r * r / scale2, axis=1)
-        return jnp.sum(m * per) / jnp.maximum(jnp.sum(m), 1.0)
+        return jnp.mean(r * r / scale2, axis=1)
 
+    def loss(theta, X, Y, m):
+        return _mean(per_row(theta, X, Y), m)
+
+    loss.per_row = per_row
     return loss
+
+
+def _mean(per, m):
+    return jnp.sum(m * per) / jnp.maximum(jnp.sum(m), 1.0)
 
 
 def make_loss(engine: Engine, X, y, trainable=None, *, dtype=None):
@@ -371,7 +380,8 @@ class FitResult:
         theta: (D,) float64, the best θ of ``space``.
         space: the :class:`ParamSpace` used.
         history: {"train": (n_seeds, steps), "validation": (n_seeds, steps)} losses per
-            step (normalised MSE, module docstring; validation NaN when there is none).
+            step of θ before the step's update (normalised MSE, module docstring; train on
+            the step's rows, a minibatch with ``batch_size``; validation NaN without a split).
         best_seed: the seed whose best θ this is (0: started from the engine itself).
         best_step: the step after which it was found (0: before the first step).
         steps: steps run (fewer than asked when every seed stopped early).
@@ -501,36 +511,46 @@ def fit(engine: Engine, X, y, *, trainable=None, steps: int = 500, optimizer=Non
     g = make_batched_inference(engine)
     scale2 = jnp.asarray(_scale2(yt), dt)[None]  # (1, n_out)
     loss = _loss_fn(g, space, scale2, jnp.asarray(_penalty(engine, yt), dt)[None])
-    Xt_j, yt_j = jnp.asarray(Xt, dt), jnp.asarray(yt, dt)
-    mt = jnp.ones(len(Xt), dt)
+    # one evaluation per step over [the step's training rows; the validation rows], so
+    # the program holds one shape of the engine (compile time) and both losses come from
+    # the same forward pass
     has_val = Xv is not None
-    Xv_j = jnp.asarray(Xv if has_val else Xt[:1], dt)
-    yv_j = jnp.asarray(yv if has_val else yt[:1], dt)
-    mv = jnp.ones(len(Xv_j), dt)
+    Xv_, yv_ = (Xv, yv) if has_val else (Xt[:0], yt[:0])
+    Xt_j, yt_j = jnp.asarray(Xt, dt), jnp.asarray(yt, dt)
+    Xv_j, yv_j = jnp.asarray(Xv_, dt), jnp.asarray(yv_, dt)
+    n_t, n_b, n_v = len(Xt), batch_size or len(Xt), len(Xv_)
+    m_train = jnp.asarray(np.r_[np.ones(n_b), np.zeros(n_v)], dt)
+    m_val = jnp.asarray(np.r_[np.zeros(n_b), np.ones(n_v)], dt)
     cons_j = jnp.asarray(cons)
     free = jnp.asarray(~space.consequent if hybrid else np.ones(space.size, bool))
-    n_t = len(Xt)
+    seg = min(segment, steps)
+
+    def losses(theta, X, Y):
+        per = loss.per_row(theta, X, Y)
+        return _mean(per, m_train), _mean(per, m_val)
 
     def one_step(carry, key):
         theta, ost, best, best_theta, best_at, i = carry
         if batch_size is None:
-            Xb, yb, mb = Xt_j, yt_j, mt
+            Xb, yb = Xt_j, yt_j
         else:
             idx = jax.random.choice(key, n_t, (batch_size,), replace=False)
-            Xb, yb, mb = Xt_j[idx], yt_j[idx], mt[idx]
+            Xb, yb = Xt_j[idx], yt_j[idx]
+        X, Y = jnp.concatenate([Xb, Xv_j]), jnp.concatenate([yb, yv_j])
         if hybrid:
-            theta = _solve_consequents(g, space, theta, Xb, yb, mb, scale2, cons_j, ridge)
-        lt, grad = jax.value_and_grad(loss)(theta, Xb, yb, mb)
+            theta = _solve_consequents(g, space, theta, X, Y, m_train, scale2, cons_j, ridge)
+        (lt, lv), grad = jax.value_and_grad(losses, has_aux=True)(theta, X, Y)
         grad = jnp.where(free & jnp.isfinite(grad), grad, 0.0)
-        upd, ost = opt.update(grad, ost, theta)
+        upd, ost_new = opt.update(grad, ost, theta)
         new = theta + jnp.where(free, upd, 0.0).astype(theta.dtype)
-        # the loss of θ before the update is the one measured: score that θ
-        if batch_size is not None:
-            lt = loss(theta, Xt_j, yt_j, mt)
-        lv = loss(theta, Xv_j, yv_j, mv) if has_val else lt
-        lv = jnp.where(jnp.isfinite(lv), lv, jnp.inf)
-        better = lv < best
-        best = jnp.where(better, lv, best)
+        active = i < steps  # the last segment may run past ``steps``: frozen there
+        new = jnp.where(active, new, theta)
+        ost = jax.tree.map(lambda a, b: jnp.where(active, a, b), ost_new, ost)
+        # the losses are those of θ before the update: score that θ
+        score = lv if has_val else lt
+        score = jnp.where(jnp.isfinite(score), score, jnp.inf)
+        better = (score < best) & active
+        best = jnp.where(better, score, best)
         best_theta = jnp.where(better, theta, best_theta)
         best_at = jnp.where(better, i, best_at)
         return (new, ost, best, best_theta, best_at, i + 1), (lt, lv if has_val else jnp.nan)
@@ -551,26 +571,14 @@ def fit(engine: Engine, X, y, *, trainable=None, steps: int = 500, optimizer=Non
     t0 = time.perf_counter()
     done = 0
     while done < steps:
-        n = min(segment, steps - done)
-        keys = jax.random.split(jax.random.fold_in(k_steps, done), (seeds, n))
+        keys = jax.random.split(jax.random.fold_in(k_steps, done), (seeds, seg))
         carry, (lt, lv) = run(carry, keys)
         train_h.append(np.asarray(lt, np.float64))
         val_h.append(np.asarray(lv, np.float64))
-        done += n
+        done = min(done + seg, steps)
         if patience is not None and has_val and np.all(done - np.asarray(carry[4]) > patience):
             break
-    theta, _, best, best_theta, best_at, _ = carry
-    # the final θ has not been scored yet: score it
-    if hybrid:
-        theta = jax.jit(jax.vmap(lambda t: _solve_consequents(
-            g, space, t, Xt_j, yt_j, mt, scale2, cons_j, ridge)))(theta)
-    final = jax.jit(jax.vmap(lambda t: loss(t, Xv_j, yv_j, mv) if has_val else
-                             loss(t, Xt_j, yt_j, mt)))(theta)
-    final = jnp.where(jnp.isfinite(final), final, jnp.inf)
-    better = final < best
-    best = jnp.where(better, final, best)
-    best_theta = jnp.where(better[:, None], theta, best_theta)
-    best_at = jnp.where(better, done, best_at)
+    _, _, best, best_theta, best_at, _ = carry
     jax.block_until_ready(best_theta)
     seconds = time.perf_counter() - t0
     s = int(np.argmin(np.asarray(best)))
@@ -578,8 +586,8 @@ def fit(engine: Engine, X, y, *, trainable=None, steps: int = 500, optimizer=Non
     params = jax.tree.map(lambda a: np.asarray(a, np.float64),
                           space.to_params(jnp.asarray(theta_best, jnp.float64)
                                           if jax.config.jax_enable_x64 else theta_best))
-    history = {"train": np.concatenate(train_h, axis=1),
-               "validation": np.concatenate(val_h, axis=1)}
+    history = {"train": np.concatenate(train_h, axis=1)[:, :done],
+               "validation": np.concatenate(val_h, axis=1)[:, :done]}
     return FitResult(engine=engine.replace(params=params), params=params, theta=theta_best,
                      space=space, history=history, best_seed=s,
                      best_step=int(np.asarray(best_at)[s]), steps=done, seconds=seconds)

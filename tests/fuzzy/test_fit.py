@@ -75,11 +75,26 @@ def test_mamdani_example_recovered_from_its_outputs(dimmer):
     want = fuzzy.evaluate(dimmer, grid)
     assert np.abs(fuzzy.evaluate(pert, grid) - want).max() > 0.02
     res = fuzzy.fit(pert, X, fuzzy.evaluate(dimmer, X), steps=300, learning_rate=0.003,
-                    validation=0.15, patience=None, segment=300)
+                    validation=0.15, patience=None, segment=300, seeds=2)
     err = np.abs(fuzzy.evaluate(res.engine, grid) - want).max()
     assert err <= 1e-3  # of the output range [0, 1]
-    assert res.history["train"].shape == (1, 300)
-    assert res.history["validation"][0, -1] < res.history["validation"][0, 0]
+    val = res.history["validation"]
+    assert val.shape == (2, 300) and val[res.best_seed, -1] < val[res.best_seed, 0]
+    # the best of the vmapped seeds is kept
+    assert res.loss == pytest.approx(np.nanmin(val), rel=1e-6, abs=1e-12) or \
+        res.loss <= np.nanmin(val)
+
+
+def test_sweep_vmaps_the_batch_minor_function(dimmer):
+    g = fuzzy.make_batched_inference(dimmer)
+    space = fuzzy.param_space(dimmer)
+    thetas = np.random.default_rng(3).uniform(-0.03, 0.03, (3, space.size))
+    stacked = jax.vmap(space.to_params)(jnp.asarray(thetas))
+    xs = np.linspace(0.05, 0.95, 7)[:, None]
+    ys = np.asarray(jax.jit(jax.vmap(g, in_axes=(0, None)))(stacked, xs))
+    for k, th in enumerate(thetas):  # one parameter set at a time, through evaluate
+        want = fuzzy.evaluate(dimmer.replace(params=space.to_params(th)), xs)
+        np.testing.assert_allclose(ys[k], want, atol=1e-12)
 
 
 def test_fpeaks_hybrid_fit_beats_matlab(tmp_path):
