@@ -609,6 +609,12 @@ def _code(name, codes):
     return inverse.get(name, name)
 
 
+def _comment(description: str, indent: str = "  ") -> list[str]:
+    """A description as a ``//`` comment line (FCL has no place for it; not read back)."""
+    one_line = " ".join(description.splitlines())
+    return [f"{indent}// {one_line}"] if one_line.strip() else []
+
+
 def format_fcl(structure: Structure, params, fuzzylite_compatible: bool = False) -> str:
     """FCL text of an engine at full precision; ValueError naming all FCL cannot hold."""
     S, P = structure, params
@@ -623,7 +629,8 @@ def format_fcl(structure: Structure, params, fuzzylite_compatible: bool = False)
         problems.append(f"formula hedge {name!r} (FCL has no spelling for HedgeFunction)")
     default_res = _DEFAULT_RESOLUTION[S.semantics]
     lines = ["//Code automatically generated with ds_jax.", "",
-             f"FUNCTION_BLOCK {S.name}".rstrip(), "", "VAR_INPUT"]
+             f"FUNCTION_BLOCK {S.name}".rstrip(), *_comment(S.description, ""), "",
+             "VAR_INPUT"]
     lines += [f"  {v.name}: REAL;" for v in S.inputs]
     lines += ["END_VAR", "", "VAR_OUTPUT"]
     lines += [f"  {v.name}: REAL;" for v in S.outputs]
@@ -652,6 +659,7 @@ def format_fcl(structure: Structure, params, fuzzylite_compatible: bool = False)
 
     for v, vp in zip(S.inputs, P.inputs):
         lines.append(f"FUZZIFY {v.name}")
+        lines += _comment(v.description)
         if not v.enabled:
             lines.append("  ENABLED : FALSE;")
         lines.append(f"  RANGE := ({_fll._fmt(vp.range[0])} .. {_fll._fmt(vp.range[1])});")
@@ -662,6 +670,7 @@ def format_fcl(structure: Structure, params, fuzzylite_compatible: bool = False)
         lines += ["END_FUZZIFY", ""]
     for v, vp in zip(S.outputs, P.outputs):
         lines.append(f"DEFUZZIFY {v.name}")
+        lines += _comment(v.description)
         if not v.enabled:
             lines.append("  ENABLED : FALSE;")
         lines.append(f"  RANGE := ({_fll._fmt(vp.range[0])} .. {_fll._fmt(vp.range[1])});")
@@ -694,6 +703,7 @@ def format_fcl(structure: Structure, params, fuzzylite_compatible: bool = False)
         lines += ["END_DEFUZZIFY", ""]
     for blk, w in zip(S.blocks, P.weights):
         lines.append(f"RULEBLOCK {blk.name}".rstrip())
+        lines += _comment(blk.description)
         if blk.name and not _NAME.match(blk.name):
             problems.append(f"rule block name {blk.name!r}")
         if not blk.enabled:
@@ -763,7 +773,7 @@ def write_fcl(engine, params=None, *, path=None, fuzzylite_compatible: bool = Fa
     dialect; also written to ``path`` if given.
 
     ``load_fcl(write_fcl(e), semantics=e.structure.semantics)`` gives the outputs of
-    ``e``. Descriptions are not written (FCL has no place for them).
+    ``e``. Descriptions become ``//`` comments (FCL has no place for them; not read back).
 
     Args:
         engine: an :class:`Engine`.

@@ -438,6 +438,17 @@ def test_writer_refuses_what_fcl_cannot_hold(tmp_path):
         fuzzy.write_fcl(IEC)
 
 
+def test_descriptions_become_comments():
+    eng = fuzzy.load_fll(IEC_AS_FLL.replace("Engine: tipper\n", "Engine: tipper\n"
+                                            "description: tips (* not a comment *)\n"))
+    S = eng.structure
+    outs = (dataclasses.replace(S.outputs[0], description="two\nlines"),)
+    text = fuzzy.write_fcl(eng.replace(structure=dataclasses.replace(S, outputs=outs)))
+    assert "FUNCTION_BLOCK tipper\n// tips (* not a comment *)\n" in text
+    assert "DEFUZZIFY tip\n  // two lines\n" in text
+    assert fuzzy.load_fcl(text).structure == fuzzy.load_fll(IEC_AS_FLL).structure
+
+
 def test_locks_and_enabled_flags_round_trip():
     text = (HEAD + BODY).replace("RANGE := (0 .. 1);", "RANGE := (0 .. 1);\nLOCK : RANGE;\n"
                                  "ENABLED : FALSE;").replace(
