@@ -54,14 +54,26 @@ def test_fleet_study_quick_and_cached(tmp_path, monkeypatch):
                         orig(folder, quick, variant, progress, n_courses=3, chunk=2))
     md, rows = study.fleet_study(tmp_path, quick=True, progress=False)
     assert "## Quadral-fuzzy fleet (ch.4)" in md and "Batch: 3 random courses" in md
-    # three variants: 3 thesis-course rows each, 2 jittered-start rows, 2 batch rows each
-    assert len(rows) == 17 and all(len(r) == 4 for r in rows)
-    assert [r[0].split("(")[1].split(",")[0].split(")")[0] for r in rows[:9:3]] == [
-        "as designed", "tuned", "learned"]
-    assert "8 jittered starts (tuned)" in rows[9][0] and "(learned)" in rows[10][0]
-    assert [r[0].split(":")[0] for r in rows[11:]] == ["ch.4 batch (as designed)"] * 2 + [
+    # three variants: 2 thesis-course rows each and a third (the whole flight) only when
+    # transitions were excluded (else it repeats the second), 2 jittered-start rows, 2
+    # batch rows each
+    excluded = [json.loads((tmp_path / "fleet" / f"thesis_{v}.json").read_text())["result"][
+        "metrics"]["excluded_time_s"] > 0 for v in ("design", "tuned", "learned")]
+    n = 6 + sum(excluded)
+    assert len(rows) == n + 8 and all(len(r) == 4 for r in rows)
+    course = rows[:n]
+    assert [r[0].split("(")[1].split(",")[0] for r in course if r[0].endswith("collisions")
+            ] == ["as designed", "tuned", "learned"]
+    whole = [r for r in course if "no exclusion" in r[0]]
+    assert len(whole) == sum(excluded) and all(r[1] == "≤ 0.20" for r in whole)
+    dev = [r for r in course if "max worker–leader distance deviation" in r[0]]
+    assert len(dev) == 3 and all(r[1] == "≤ 0.20" for r in dev)
+    for r, e in zip(dev, excluded):
+        assert (r[3].startswith("outside") if e else
+                r[3].startswith("no transition to exclude")), r
+    assert "8 jittered starts (tuned)" in rows[n][0] and "(learned)" in rows[n + 1][0]
+    assert [r[0].split(":")[0] for r in rows[n + 2:]] == ["ch.4 batch (as designed)"] * 2 + [
         "ch.4 batch (tuned)"] * 2 + ["ch.4 batch (learned)"] * 2
-    assert rows[1][1] == rows[2][1] == "≤ 0.20" and "no exclusion" in rows[2][0]
     assert "| quantity | thesis (V-REP, §IV) | as designed | tuned | learned |" in md
     assert "membership_tuned_learned.png" in md
     folder = tmp_path / "fleet"
