@@ -247,6 +247,40 @@ def test_fis_reproduces_fld(rel, columns):
         assert _compare_fld(eng, fld, {"tsTip": "tsTip"})["tsTip"] > 1e3
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("rel", _all_fis())
+def test_every_fis_against_its_fld(rel, request):
+    """The whole Done-when check: every .fis against its .fld (about two minutes of
+    compiles on the 2-core CPU, so only with ``-m slow``); the exceptions of EXPECTED
+    reproduce what their reason says they do."""
+    if "slow" not in (request.config.getoption("markexpr") or ""):
+        pytest.skip("evaluates every .fis (minutes): run with -m slow")
+    if rel == "missing":
+        data_path("fuzzylite", "fuzzylite-main")
+    _, fld, res = _reference(rel)
+    columns = None
+    if rel in ("mamdani/Laundry.fis", "mamdani/SimpleDimmerChained.fis",
+               "mamdani/SimpleDimmerInverse.fis") or rel.endswith("sltbu.fis"):
+        with pytest.raises(FllError):
+            fuzzy.load_fis(MAIN / rel)
+        return
+    dup = "first" if rel.endswith("juggler.fis") else "index"
+    eng = fuzzy.load_fis(MAIN / rel, default_resolution=res, duplicate_terms=dup)
+    if rel.startswith("hybrid/"):
+        columns = {eng.output_names[0]: eng.output_names[0]}
+    elif rel == "original/tsukamoto/tsukamoto.fis":
+        columns = {"A": "Ramps", "C": "ZSShapes"}
+    elif rel == "original/mamdani/octave/mamdani_tip_calculator.fis":
+        eng = eng.with_operators(aggregation="AlgebraicSum")
+    elif rel == "takagi-sugeno/approximation.fis":
+        _, data = fuzzy.read_fld(fld)  # all rows but x = 10, where no rule fires
+        got = fuzzy.evaluate(eng, data[:-1, :1], nan_policy="propagate")
+        np.testing.assert_allclose(got, data[:-1, 1:], rtol=0, atol=2 * TOL)
+        return
+    worst = _compare_fld(eng, fld, columns)
+    assert max(worst.values()) <= 1.0, worst
+
+
 def test_juggler_binds_by_position_by_default():
     """MATLAB's meaning: the nine 'out1mf' terms are nine different conclusions; bound to
     the first by name (fuzzylite), every rule concludes term 0."""
