@@ -570,3 +570,20 @@ def test_fuzzylites_unclosed_binarymf_quote():
     assert (t.name, t.kind) == ("hi", "Binary")
     np.testing.assert_array_equal(eng.params.inputs[0].terms[1], [0.5, 1.0, 1.0])
     assert "MF2='hi':'binarymf',[0.5 1.0]" in fuzzy.write_fis(eng)
+
+
+def test_weighted_aggregation_is_refused_only_where_it_counts():
+    """fuzzylite 8 groups a weighted output's activations by its aggregation first; .fis
+    (MATLAB) weighs every rule, so write_fis refuses that, and only under fuzzylite8."""
+    import dataclasses
+
+    for semantics, refused in (("fuzzylite6", False), ("fuzzylite8", True)):
+        eng = fuzzy.load_fis(SUGENO, semantics=semantics)
+        S = eng.structure
+        S = dataclasses.replace(S, outputs=(dataclasses.replace(S.outputs[0],
+                                                                aggregation="Maximum"),))
+        if refused:
+            with pytest.raises(ValueError, match="groups its activations by Maximum"):
+                format_fis(S, eng.params)
+        else:
+            assert "DefuzzMethod='wtaver'" in format_fis(S, eng.params)
