@@ -51,6 +51,7 @@ _DUAL = {"Minimum": "Maximum", "AlgebraicProduct": "AlgebraicSum",
          "BoundedDifference": "BoundedSum", "DrasticProduct": "DrasticSum",
          "EinsteinProduct": "EinsteinSum", "HamacherProduct": "HamacherSum",
          "NilpotentMinimum": "NilpotentMaximum"}
+_DUAL_T = {snorm: tnorm for tnorm, snorm in _DUAL.items()}
 _NUMERIC_TYPES = ("REAL", "LREAL", "SINT", "INT", "DINT", "LINT", "USINT", "UINT", "UDINT",
                   "ULINT")
 _BLOCKS = {"VAR_INPUT": "END_VAR", "VAR_OUTPUT": "END_VAR", "VAR": "END_VAR",
@@ -453,9 +454,8 @@ class _Reader:
             # IEC 61131-7: AND and OR are used pair-wise (De Morgan); one implies the other
             if "or" in uses and b.disjunction is None and b.conjunction in _DUAL:
                 b.disjunction = _DUAL[b.conjunction]
-            duals = {s_: t for t, s_ in _DUAL.items()}
-            if "and" in uses and b.conjunction is None and b.disjunction in duals:
-                b.conjunction = duals[b.disjunction]
+            if "and" in uses and b.conjunction is None and b.disjunction in _DUAL_T:
+                b.conjunction = _DUAL_T[b.disjunction]
         structure, params = _fll._build(self.name or "", "", self.inputs, self.outputs,
                                         self.blocks, 6, self.default_resolution,
                                         self.duplicate_terms, self.semantics)

@@ -292,6 +292,12 @@ def test_iec_syntax_is_the_hand_written_fll_engine():
     _same_engine(eng, fuzzy.load_fll(IEC_AS_FLL))
     assert eng.structure == fuzzy.load_fll(IEC_AS_FLL).structure
     _same_engine(fuzzy.load_fcl(fuzzy.write_fcl(eng)), eng)
+    # IEC 61131-7 pairs AND and OR by De Morgan: PROD's partner is ASUM, and back
+    for declared, implied in (("AND : PROD", ("AlgebraicProduct", "AlgebraicSum")),
+                              ("OR : ASUM", ("AlgebraicProduct", "AlgebraicSum")),
+                              ("OR : BSUM", ("BoundedDifference", "BoundedSum"))):
+        b = fuzzy.load_fcl(IEC.replace("AND : MIN", declared)).structure.blocks[0]
+        assert (b.conjunction, b.disjunction) == implied
 
 
 SINGLETONS = """FUNCTION_BLOCK s
