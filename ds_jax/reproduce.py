@@ -83,6 +83,8 @@ def _study(module: str, func: str) -> Callable[[pathlib.Path, bool], object]:
 STUDIES: list[Study] = [
     Study("fuzzy_controllers", "Fuzzy controllers of ch.4 (Tables 1-3, Figs. 4, 5, 8, 13)",
           _study(".fuzzy.study", "fuzzy_study")),
+    Study("fuzzy_fit", "Learning from data: ANFIS on Mackey-Glass (Jang 1993, fuzzy.fit)",
+          _study(".fuzzy.study", "fit_study")),
     Study("tank", "Tank inspection of ch.3 (sphere fit, layout, grid, confidence, Table 3)",
           _study(".tank.study", "tank_study")),
     Study("distil", "Distillation of the confidence FIS into the 4-6-1 net (ch.3 §4.6)",

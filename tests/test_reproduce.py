@@ -319,11 +319,26 @@ def _tiny_distil(monkeypatch):
     return (lambda out: study.distil_study(out, quick=True, progress=False)), forbid
 
 
+def _tiny_fit(monkeypatch):
+    from ds_jax.fuzzy import study
+
+    # the fit itself is tested in tests/fuzzy/test_fit.py (and measured by
+    # benchmarks/fit_bench.py); compiling it here would cost ~20 s for the plumbing
+    monkeypatch.setattr(study, "_mackey_glass_fit", lambda steps, lr: {
+        "train_ndei": 0.0123, "test_ndei": 0.0234, "params": 104, "rules": 16,
+        "steps": steps, "seconds": 1.5})
+
+    def forbid(m):
+        m.setattr(study, "_mackey_glass_fit", lambda *a, **k: pytest.fail("refitted"))
+
+    return (lambda out: study.fit_study(out, quick=True, progress=False)), forbid
+
+
 #: Each study with headline rows -> (monkeypatch -> (call the study alone, forbid
 #: recomputation)). Adding a study to STUDIES without an entry here fails
 #: test_every_study_with_rows_is_checked.
 TINY = {"tank": _tank, "distil": _tiny_distil, "fleet": _tiny_fleet,
-        "spatial": _tiny_spatial}
+        "spatial": _tiny_spatial, "fuzzy_fit": _tiny_fit}
 
 #: Quantities whose ds_jax value may legitimately equal the thesis's text: event counts the
 #: thesis reports as 0 (a collision-free flight prints "0" as well).

@@ -255,3 +255,71 @@ def fuzzy_study(outdir, quick: bool = False, progress: bool = True) -> str:
         raise StudyFailed(f"controllers failed: {failed}", section)
     return section
 
+
+
+# --------------------------------------------------------------------------- learning
+
+#: Optimiser steps of the Mackey-Glass fit (Jang 1993 trains 500 epochs).
+FIT_STEPS = {"quick": 150, "full": 500}
+#: Jang (1993), Table II: NDEI on the test half (ANFIS), and a back-propagation network's.
+JANG_NDEI = {"anfis": 0.007, "backprop": 0.02}
+#: Version of the fuzzy_fit study's cache (``fuzzy_fit/study.json``); bump when it changes.
+FIT_CACHE_VERSION = 1
+
+
+def _mackey_glass_fit(steps: int, learning_rate: float) -> dict:
+    """genfis (2 Bell terms per input, 16 rules) + hybrid fit on Jang's 500 training pairs;
+    NDEI on both halves."""
+    from . import evaluate, fit, genfis, mackey_glass_pairs
+
+    X, y = mackey_glass_pairs()
+    Xtr, ytr, Xte, yte = X[:500], y[:500], X[500:], y[500:]
+    eng = genfis(Xtr, ytr, n_terms=2, kind="Bell")
+    res = fit(eng, Xtr, ytr, steps=steps, validation=0, learning_rate=learning_rate)
+
+    def ndei(e, Xs, ys):
+        return float(np.sqrt(np.mean((evaluate(e, Xs)[:, 0] - ys) ** 2)) / np.std(ys))
+
+    return {"train_ndei": ndei(res.engine, Xtr, ytr), "test_ndei": ndei(res.engine, Xte, yte),
+            "params": int(res.space.size), "rules": eng.n_rules, "steps": res.steps,
+            "seconds": res.seconds}
+
+
+def fit_study(outdir, quick: bool = False, progress: bool = True):
+    """Jang's (1993) ANFIS experiment on the Mackey-Glass series with ``fuzzy.fit``: the
+    headline rows (NDEI on the test and training halves beside the paper's 0.007).
+
+    The result is cached in ``outdir/fuzzy_fit/study.json`` (keyed by its settings).
+
+    Returns:
+        ``(markdown section, rows)``.
+    """
+    from .._util import cached_json
+
+    folder = pathlib.Path(outdir) / "fuzzy_fit"
+    steps = FIT_STEPS["quick" if quick else "full"]
+    key = {"version": FIT_CACHE_VERSION, "steps": steps, "learning_rate": 0.01,
+           "n_terms": 2, "kind": "Bell"}
+    r = cached_json(folder, "study", key, lambda: _mackey_glass_fit(steps, 0.01))
+    quick_note = " (--quick; Jang: 500 epochs)" if quick else ""
+    setting = (f"{r['rules']} rules, {r['params']} parameters, {r['steps']} hybrid steps "
+               f"(least-squares consequents, Adam premises){quick_note}")
+    rows = [("Jang (1993) ANFIS, Mackey-Glass x(t+6): NDEI on the test half",
+             f"{JANG_NDEI['anfis']} (Jang 1993, not the thesis)", f"{r['test_ndei']:.4f}",
+             (f"fuzzy.fit on fuzzy.genfis's engine; {setting}; Jang's back-propagation "
+             f"network: {JANG_NDEI['backprop']}")),
+            ("Jang (1993) ANFIS, Mackey-Glass x(t+6): NDEI on the training half", "—",
+             f"{r['train_ndei']:.4f}", (f"same fit; {r['seconds']:.1f} s on this machine, "
+                                       "compile included"))]
+    md = ["## Learning from data: ANFIS on Mackey-Glass (Jang 1993)", "",
+          ("Inputs x(t−18), x(t−12), x(t−6), x(t) → x(t+6) for t = 118…1117 of the "
+          "Mackey-Glass series (τ = 17, x(0) = 1.2, RK4, `fuzzy.mackey_glass_pairs`); the "
+          "first 500 pairs train, the last 500 test; 2 generalised bells per input "
+          "(`fuzzy.genfis`), hybrid learning (`fuzzy.fit`). NDEI = RMSE / standard "
+          "deviation of the target."), "",
+          "| quantity | Jang (1993) | ds_jax |", "|---|---|---|",
+          f"| NDEI, test half | {JANG_NDEI['anfis']} | {r['test_ndei']:.4f} |",
+          f"| NDEI, training half | — | {r['train_ndei']:.4f} |",
+          f"| parameters | 104 | {r['params']} |",
+          f"| steps | 500 epochs | {r['steps']} |", ""]
+    return "\n".join(md), rows
