@@ -5,8 +5,8 @@ Oracles:
   ``.fll`` and ``.fld`` beside them (../shared/data/fuzzylite/fuzzylite-main). Each ``.fcl``
   is read into exactly the engine (structure and bitwise parameters) that the ``.fll``
   gives; those ``.fll``/``.fld`` are byte-identical to fuzzylite-6.0's (tsukamoto's ``.fld``
-  to fuzzylite-7.0-main's), whose parity test_parity.py checks, and three engines are
-  also evaluated here against their ``.fld`` directly;
+  to fuzzylite-7.0-main's), whose parity test_parity.py checks; three engines are also
+  evaluated here against their ``.fld`` directly, all 39 with ``-m slow``;
 - fuzzylite's FclExporter output itself, token by token, for the writer;
 - hand-written FLL equivalents of IEC-syntax engines (read by the FLL reader), and a hand
   calculation of a weighted singleton (COGS) engine;
@@ -101,9 +101,24 @@ def test_fuzzylite_fcl_is_its_fll_engine(rel):
     _same_engine(got, want.replace(structure=dataclasses.replace(S, inputs=unlocked)))
 
 
-@pytest.mark.parametrize("rel", ["takagi-sugeno/approximation.fcl",
-                                 "mamdani/SimpleDimmerChained.fcl", "tsukamoto/tsukamoto.fcl"])
-def test_fuzzylite_fcl_reproduces_fld(rel):
+FAST_FLD = ("takagi-sugeno/approximation.fcl", "mamdani/SimpleDimmerChained.fcl",
+            "tsukamoto/tsukamoto.fcl")
+
+
+def _fld_cases():
+    """The three of FAST_FLD always; every other .fcl only with ``-m slow`` (each compiles
+    its engine: about a minute for all on the 2-core CPU)."""
+    return [p if p.values[0] in FAST_FLD or p.values[0] == "missing"
+            else pytest.param(*p.values, id=p.id, marks=pytest.mark.slow)
+            for p in _rel_paths(MAIN, ".fcl")]
+
+
+@pytest.mark.parametrize("rel", _fld_cases())
+def test_fuzzylite_fcl_reproduces_fld(rel, request):
+    if rel == "missing":
+        data_path("fuzzylite", "fuzzylite-main")
+    if rel not in FAST_FLD and "slow" not in (request.config.getoption("markexpr") or ""):
+        pytest.skip("the .fld check of every .fcl compiles each engine: run with -m slow")
     eng, _ = _main_pair(rel)
     names, data = fuzzy.read_fld(data_path("fuzzylite", "fuzzylite-main",
                                            rel.replace(".fcl", ".fld")))
