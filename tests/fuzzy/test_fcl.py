@@ -16,8 +16,10 @@ Oracles:
 from __future__ import annotations
 
 import dataclasses
+import os
 import pathlib
 import re
+import subprocess
 
 import jax
 import numpy as np
@@ -191,6 +193,68 @@ def test_every_fuzzylite_engine_round_trips(ver, rel):
         back = fuzzy.load_fcl(fuzzy.write_fcl(eng), duplicate_terms="first",
                               semantics=semantics)
         _same_engine(back, eng)
+
+
+def _fuzzylite_cli():
+    """fuzzylite C++'s command line (``DS_JAX_FUZZYLITE``: built from fuzzylite's sources,
+    e.g. ``g++ -std=c++11 -I. $(find src -name '*.cpp') -o fuzzylite`` in a checkout of
+    main at 13b3122), or skip."""
+    cli = os.environ.get("DS_JAX_FUZZYLITE")
+    if not cli or not os.access(cli, os.X_OK):
+        pytest.skip("set DS_JAX_FUZZYLITE to a fuzzylite C++ command line to compare with")
+    return cli
+
+
+@pytest.mark.parametrize("ver,rel", _all_fll())
+def test_fuzzylite_cli_reads_what_we_write_and_we_read_what_it_writes(ver, rel, tmp_path):
+    cli = _fuzzylite_cli()
+    if ver == "missing":
+        data_path("fuzzylite")
+    fll = data_path("fuzzylite", ver, rel)
+
+    def run(src, fmt_in, dst, fmt_out):
+        subprocess.run([cli, "-i", str(src), "-if", fmt_in, "-o", str(dst), "-of", fmt_out,
+                        "-decimals", "17"], check=True, capture_output=True)
+
+    # fuzzylite's importer reads COG as its default resolution, 1000, and has no FUZZIFY LOCK
+    eng = fuzzy.load_fll(fll, duplicate_terms="first", default_resolution=1000,
+                         semantics="fuzzylite8")
+    S = eng.structure
+    eng = eng.replace(structure=dataclasses.replace(
+        S, inputs=tuple(dataclasses.replace(v, lock_range=False) for v in S.inputs),
+        outputs=tuple(dataclasses.replace(v, resolution=1000) for v in S.outputs)))
+    (tmp_path / "ours.fcl").write_text(fuzzy.write_fcl(eng, fuzzylite_compatible=True))
+    run(tmp_path / "ours.fcl", "fcl", tmp_path / "theirs.fll", "fll")
+    back = fuzzy.load_fll(tmp_path / "theirs.fll", duplicate_terms="first",
+                          default_resolution=1000, semantics="fuzzylite8")
+    _close_engines(back, eng)
+    run(fll, "fll", tmp_path / "theirs.fcl", "fcl")  # and the other way
+    got = _with_resolutions(fuzzy.load_fcl(tmp_path / "theirs.fcl", duplicate_terms="first"),
+                            _resolutions(fll.read_text(encoding="utf-8")))
+    want = fuzzy.load_fll(fll, duplicate_terms="first")
+    S = want.structure
+    _close_engines(got, want.replace(structure=dataclasses.replace(
+        S, inputs=tuple(dataclasses.replace(v, lock_range=False) for v in S.inputs))))
+
+
+def _close_engines(a, b):
+    """Like _same_engine, for engines that went through fuzzylite's 17-decimal text:
+    parameters to 1e-15 relative, Function formulas without their spaces (fuzzylite's
+    importer drops them)."""
+    def squeeze(S):
+        def terms(v):
+            return tuple(dataclasses.replace(t, expr=t.expr.text.replace(" ", ""))
+                         if t.expr is not None else t for t in v.terms)
+        return dataclasses.replace(
+            S, inputs=tuple(dataclasses.replace(v, terms=terms(v)) for v in S.inputs),
+            outputs=tuple(dataclasses.replace(v, terms=terms(v)) for v in S.outputs))
+
+    assert squeeze(_plain(a.structure)) == squeeze(_plain(b.structure))
+    la, ta = jax.tree.flatten(a.params)
+    lb, tb = jax.tree.flatten(b.params)
+    assert ta == tb
+    for x, y in zip(la, lb):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-15, atol=0)
 
 
 def test_round_trip_outputs_identical_under_both_semantics():
