@@ -74,12 +74,12 @@ def test_mamdani_example_recovered_from_its_outputs(dimmer):
     grid = np.linspace(X.min(), X.max(), 201)[:, None]  # outside the data no rule may fire
     want = fuzzy.evaluate(dimmer, grid)
     assert np.abs(fuzzy.evaluate(pert, grid) - want).max() > 0.02
-    res = fuzzy.fit(pert, X, fuzzy.evaluate(dimmer, X), steps=300, learning_rate=0.003,
-                    validation=0.15, patience=None, segment=300, seeds=2)
+    res = fuzzy.fit(pert, X, fuzzy.evaluate(dimmer, X), steps=150, learning_rate=0.006,
+                    validation=0.15, patience=None, segment=150, seeds=2)
     err = np.abs(fuzzy.evaluate(res.engine, grid) - want).max()
     assert err <= 1e-3  # of the output range [0, 1]
     val = res.history["validation"]
-    assert val.shape == (2, 300) and val[res.best_seed, -1] < val[res.best_seed, 0]
+    assert val.shape == (2, 150) and val[res.best_seed, -1] < val[res.best_seed, 0]
     # the best of the vmapped seeds is kept
     assert res.loss == pytest.approx(np.nanmin(val), rel=1e-6, abs=1e-12) or \
         res.loss <= np.nanmin(val)
