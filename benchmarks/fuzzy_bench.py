@@ -22,6 +22,8 @@ Usage::
     python benchmarks/fuzzy_bench.py --gpu           # ds_jax rows only, large batches (H100)
     python benchmarks/fuzzy_bench.py --peers-only    # peers only (no ds_jax), nothing written
     python benchmarks/fuzzy_bench.py --compile       # compile time against rules and terms
+    python benchmarks/fuzzy_bench.py --sweep-only    # parameter sweeps vs the batch path
+    python benchmarks/fuzzy_bench.py --sweep-only --gpu --sweep-size 1000x10000 --device-tag H100
 
 Results are printed as plain-text tables and written to a section of ``docs/benchmarks.md``
 delimited by ``<!-- fuzzy_bench:{cpu|gpu} start/end -->`` (other sections are kept).
@@ -1269,7 +1271,7 @@ def sweep_report(args) -> int:
         raise SystemExit(f"--sweep-size: expected SETSxINPUTS, got {args.sweep_size!r}") from None
     path = Path(args.fis).resolve()
     seed = fis_seed(BENCH_ID, args.seed)
-    spec = {"repeats": args.repeats, "chunk": args.chunk or 10**3,
+    spec = {"repeats": args.repeats, "chunk": args.chunk or (10**7 if args.gpu else 10**3),
             "bench": {"path": str(path), "seed": seed, "n_max": n_in, "agree_n": 0,
                       "single_n": 0, "evaluate_n": 0, "sizes": [], "chunked": [],
                       "minor": [], "exact_sizes": []},
