@@ -229,7 +229,7 @@ class _Reader:
                 if self.name is not None:
                     raise FllError("a second FUNCTION_BLOCK: ds_jax reads one per file", ln,
                                    head)
-                self.name = " ".join(s.split()[1:])
+                self.name = s[len(head):].strip()
             elif head == "END_FUNCTION_BLOCK":
                 ended = ln
             elif head == "VAR":
