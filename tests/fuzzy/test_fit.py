@@ -126,14 +126,18 @@ def test_fpeaks_hybrid_fit_beats_matlab(tmp_path):
     # the FLL written back is read by pyfuzzylite with the same outputs
     out = tmp_path / "fitted.fll"
     fuzzy.write_fll(res.engine, path=out)
+    back = fuzzy.load_fll(out)
+    np.testing.assert_allclose(fuzzy.evaluate(back, G), fuzzy.evaluate(res.engine, G),
+                               rtol=0, atol=1e-12)  # full precision
     fe = fl.FllImporter().from_file(str(out))
-    back = fuzzy.load_fll(out, semantics="fuzzylite8")  # pyfuzzylite fires every rule
     for x1, x2 in G[::97]:
         fe.input_variable("in1").value, fe.input_variable("in2").value = x1, x2
         fe.process()
         want = float(np.asarray(fe.output_variable("out1").value).reshape(-1)[0])
         got = float(fuzzy.evaluate(back, [[x1, x2]])[0, 0])
-        assert abs(got - want) < 1e-9 * max(1.0, abs(want))
+        # pyfuzzylite 8 also fires rules below fuzzylite 6's 1e-6 threshold (ds_jax's
+        # default semantics): their weight is < 1e-6 of the total
+        assert abs(got - want) < 1e-5 * max(1.0, abs(want))
 
 
 def test_mackey_glass_matches_an_independent_integrator():
