@@ -192,3 +192,25 @@ def test_fit_refuses_bad_data(dimmer):
         fuzzy.fit(dimmer, X, np.zeros((20, 2)))
     with pytest.raises(ValueError, match="constant"):
         fuzzy.genfis(np.ones((5, 1)), np.arange(5.0))
+
+
+def test_minibatches_and_early_stopping():
+    ts = fuzzy.load_fll(data_path("fuzzylite", "fuzzylite-6.0", "takagi-sugeno",
+                                  "SimpleDimmer.fll"))
+    rng = np.random.default_rng(4)
+    X = rng.uniform(0.05, 0.95, (200, 1))
+    y = fuzzy.evaluate(ts, X)
+    space = fuzzy.param_space(ts)
+    pert = ts.replace(params=space.to_params(rng.uniform(-0.05, 0.05, space.size)))
+    # nothing can improve after the first least-squares solve: stops once patience runs out
+    res = fuzzy.fit(pert, X, y, steps=400, learning_rate=0.0, patience=20, segment=20,
+                    validation=0.2)
+    assert res.steps == 40 and res.history["train"].shape == (1, 40)
+    assert res.best_step < 20  # (later solves repeat the first one up to rounding)
+    # minibatches of 32 rows, gradient on the premises only: the validation loss goes down
+    premises = fuzzy.param_space(ts, trainable=("terms",))
+    pert = ts.replace(params=premises.to_params(rng.uniform(-0.05, 0.05, premises.size)))
+    res = fuzzy.fit(pert, X, y, steps=200, batch_size=32, learning_rate=0.003, patience=None,
+                    segment=100, validation=0.2, trainable=("terms",))
+    v = res.history["validation"][0]
+    assert np.isfinite(res.history["train"]).all() and v[-1] < 0.5 * v[0]
