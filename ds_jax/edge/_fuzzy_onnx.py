@@ -843,9 +843,23 @@ def _check_engine(engine):
         _fail(f"engine {engine.name!r} has no inputs; the ONNX model needs x (N, n_in)")
 
 
+def _check_semantics(engine):
+    """The graph computes fuzzylite 6 with General activation: refuse anything else."""
+    S = engine.structure
+    if S.semantics != "fuzzylite6":
+        _fail(f"cannot export engine {engine.name!r} to ONNX with semantics {S.semantics!r}: "
+              "the graph computes fuzzylite 6's (use engine.with_semantics('fuzzylite6'))")
+    odd = [f"{b.name or i} ({b.activation})" for i, b in enumerate(S.blocks)
+           if b.activation != "General"]
+    if odd:
+        _fail(f"cannot export rule blocks {odd} to ONNX: the graph computes the General "
+              "activation only")
+
+
 def engine_graph(engine, params=None):
     """``(graph, y)`` of an engine (``ds_jax.edge._export.Graph``; for tests/inspection)."""
     _check_engine(engine)
+    _check_semantics(engine)
     return _Compiler(engine, engine.params if params is None else params).build()
 
 

@@ -120,6 +120,22 @@ class Engine:
                      for v in S.outputs)
         return self.replace(structure=dataclasses.replace(S, blocks=blocks, outputs=outs))
 
+    def with_semantics(self, semantics: str) -> Engine:
+        """A copy computing under ``semantics`` (``"fuzzylite6"`` or ``"fuzzylite8"``);
+        ValueError for another value, or for what pyfuzzylite 8 refuses (an integral
+        defuzzifier without aggregation)."""
+        from ._structure import check_semantics
+
+        check_semantics(semantics)
+        S = self.structure
+        why = _fll.fl8_refusal(S.outputs, S.blocks) if semantics == "fuzzylite8" else None
+        if why:
+            raise ValueError(why[1])
+        ins = tuple(dataclasses.replace(v, semantics=semantics) for v in S.inputs)
+        outs = tuple(dataclasses.replace(v, semantics=semantics) for v in S.outputs)
+        return self.replace(structure=dataclasses.replace(S, inputs=ins, outputs=outs,
+                                                          semantics=semantics))
+
     def to_fll(self, params: EngineParams | None = None) -> str:
         """FLL text (fuzzylite 6 dialect); see :func:`write_fll`."""
         return write_fll(self, params)

@@ -28,8 +28,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _terms
-from ._norms import HEDGES, snorm, tnorm
-from ._ops import bound, safe_div
+from ._norms import HEDGES, hedge_table, snorm, tnorm
+from ._ops import EXACT, TOL, bound, safe_div
 from ._packed import TermTable, pack_terms
 from ._structure import (
     EngineParams,
@@ -66,19 +66,19 @@ class _Chunk(NamedTuple):
     implication: str | None
 
 
-def _apply_hedges(hedges, value):
+def _apply_hedges(hedges, value, table=HEDGES):
     for h in reversed(hedges):  # fuzzylite applies the hedge closest to the term first
-        value = HEDGES[h](value)
+        value = table[h](value)
     return value
 
 
-def _term_value(term, p, x, env, n_inputs, xin):
-    """Membership of one term at x (inputs and Mamdani outputs)."""
+def _term_value(term, p, x, env, n_inputs, xin, sem="fuzzylite6"):
+    """Membership of one term at x (inputs and Mamdani outputs) under semantics ``sem``."""
     if term.kind == "Function":
         return term.expr({**env, "x": x})
     if term.kind == "Linear":
         return _linear(p, xin, n_inputs)
-    mu = _terms.KINDS[term.kind].membership(p, x)
+    mu = _terms.membership_fn(term.kind, sem)(p, x)
     return mu if term.kind == "Constant" else jnp.where(jnp.isnan(x), jnp.nan, mu)
 
 
@@ -146,6 +146,8 @@ def step(structure: Structure, params: EngineParams, state: State, x, membership
 
     def full(v):
         return jnp.full(bshape, v, dtype)
+    fl8 = S.semantics == "fuzzylite8"
+    hedges = hedge_table(S.hedges)
     xin = _input_values(S, P, x)
     env = {v.name: xin[i] for i, v in enumerate(S.inputs)}
     values = [jnp.broadcast_to(state.value[j], bshape) for j in range(n_out)]
@@ -158,10 +160,11 @@ def step(structure: Structure, params: EngineParams, state: State, x, membership
         vectors = dict(input_memberships(S, P, x, xin) if memberships is None else
                        memberships)
 
-    def term_vector(i, hedges=()):
+    def term_vector(i, hedges_=()):
         """(n_terms, *batch) hedged memberships of all terms of input i, or None."""
         vec = vectors.get(i)
-        return None if vec is None or not S.inputs[i].enabled else _apply_hedges(hedges, vec)
+        return None if vec is None or not S.inputs[i].enabled else _apply_hedges(
+            hedges_, vec, hedges)
 
     def input_mu(i, t):
         if (i, t) not in cache and i in vectors:
@@ -169,7 +172,7 @@ def step(structure: Structure, params: EngineParams, state: State, x, membership
         if (i, t) not in cache:
             var = S.inputs[i]
             cache[(i, t)] = _term_value(var.terms[t], P.inputs[i].terms[t], xin[i], env,
-                                        n_in, xin)
+                                        n_in, xin, S.semantics)
         return cache[(i, t)]
 
     chunks: list[list[_Chunk]] = [[] for _ in range(n_out)]
@@ -188,12 +191,12 @@ def step(structure: Structure, params: EngineParams, state: State, x, membership
 
     def prop_value(pr: Proposition):
         if pr.hedges and pr.hedges[-1] == "any":
-            return _apply_hedges(pr.hedges[:-1], full(1.0))
+            return _apply_hedges(pr.hedges[:-1], full(1.0), hedges)
         var = S.outputs[pr.var] if pr.output else S.inputs[pr.var]
         if not var.enabled:
             return full(0.0)
         val = output_degree(pr.var, pr.term) if pr.output else input_mu(pr.var, pr.term)
-        return _apply_hedges(pr.hedges, val)
+        return _apply_hedges(pr.hedges, val, hedges)
 
     def tree_value(node, conj, disj):
         if isinstance(node, Proposition):
@@ -232,17 +235,19 @@ def step(structure: Structure, params: EngineParams, state: State, x, membership
                     ks = np.asarray(ks, np.int32)
                     v = _select(d, ks)
                     for h in ch:
-                        v = _apply_hedges(h, v)
+                        v = _apply_hedges(h, v, hedges)
                     d = d.at[ks].set(v, mode="promise_in_bounds")
             elif any(h for ch in chains for h in ch):
                 vals = []
                 for k, ch in enumerate(chains):
                     v = d[k]
                     for h in ch:
-                        v = _apply_hedges(h, v)
+                        v = _apply_hedges(h, v, hedges)
                     vals.append(v)
                 d = jnp.stack(vals)
             d = jnp.where(f, d, 0.0)
+            if fl8:  # pyfuzzylite 8's Activated.degree setter
+                d = jnp.nan_to_num(d, nan=0.0, neginf=0.0, posinf=1.0)
             terms = np.array([c.term for _, c, _ in items])
             chunks[o].append(_Chunk(terms, d, f, block.implication))
 
@@ -257,7 +262,7 @@ def step(structure: Structure, params: EngineParams, state: State, x, membership
             # chained outputs in antecedents: each rule sees the activations before it
             for r, rule in enumerate(block.rules):
                 deg = weights[r] * tree_value(rule.antecedent, conj, disj)
-                fired = deg >= S.threshold
+                fired = jnp.ones_like(deg, bool) if fl8 else deg >= S.threshold
                 emit(block, [r], deg[None], fired[None])
                 if record is not None:
                     record.setdefault("rules", {})[(bi, r)] = (deg, fired)
@@ -265,7 +270,7 @@ def step(structure: Structure, params: EngineParams, state: State, x, membership
         degrees = _block_degrees(block, prop_value, tree_value, conj, disj, dtype,
                                  S.inputs, bshape, term_vector)
         degrees = _lead(weights, nb) * degrees
-        fired = degrees >= S.threshold  # NaN never fires
+        degrees, fired = activate(block, degrees, S.threshold, fl8)
         emit(block, list(range(len(block.rules))), degrees, fired)
         if record is not None:
             record.setdefault("rules", {}).update(
@@ -290,6 +295,8 @@ def step(structure: Structure, params: EngineParams, state: State, x, membership
         if chs and var.defuzzifier is not None:
             result, valid = _defuzzify(var, op, chs, env, xin, n_in, dtype,
                                        S.centroid_method, bshape)
+            if fl8:  # pyfuzzylite 8: a NaN value takes the previous or default value
+                valid = ~jnp.isnan(result)
         else:
             result, valid = full(jnp.nan), jnp.zeros(bshape, bool)
         fallback = jnp.where(var.lock_previous & ~jnp.isnan(prev), prev, op.default)
@@ -304,6 +311,53 @@ def step(structure: Structure, params: EngineParams, state: State, x, membership
     if S.dialect < 6:
         new_prev = y
     return State(y, new_prev.astype(dtype)), y
+
+
+_COMPARE = {"<": "lt", "<=": "le", "==": "eq", "!=": None, ">=": "ge", ">": "gt"}
+
+
+def activate(block, degrees, threshold, fl8):
+    """``(degrees, fired)`` of a block's rules (n_rules, *batch) by its activation method.
+
+    fuzzylite 6 (C++ ``src/activation/*.cpp``) compares with its 1e-6 tolerance and a
+    rule fires only with a degree above 0 (``Rule::trigger``: ``Op::isGt(degree, 0)``,
+    here ``degree >= threshold``). pyfuzzylite 8 (``fuzzylite/activation.py``) compares
+    exactly, and General triggers every rule, whatever its degree. Highest/Lowest take
+    ties in rule order (pyfuzzylite's heap of (degree, index)).
+    """
+    cmp = EXACT if fl8 else TOL
+    name, args = block.activation, block.activation_args
+    positive = cmp.gt(degrees, 0.0)
+    if name == "General":
+        fired = jnp.ones_like(degrees, bool) if fl8 else degrees >= threshold
+        return degrees, fired
+    if name in ("First", "Last"):
+        n, level = args
+        ok = positive & cmp.ge(degrees, level)
+        count = ok.astype(jnp.int32)
+        seen = (jnp.cumsum(count, axis=0) if name == "First"
+                else jnp.cumsum(count[::-1], axis=0)[::-1])
+        fired = ok & (seen <= n)
+    elif name in ("Highest", "Lowest"):
+        (n,) = args
+        key = jnp.where(positive, -degrees if name == "Highest" else degrees, jnp.inf)
+        order = jnp.argsort(key, axis=0, stable=True)
+        rank = jnp.argsort(order, axis=0, stable=True)
+        fired = positive & (rank < n)
+    elif name == "Proportional":
+        total = jnp.sum(jnp.where(positive, degrees, 0.0), axis=0, keepdims=True)
+        some = positive.any(axis=0, keepdims=True)
+        degrees = jnp.where(positive, degrees / jnp.where(some, total, 1.0), degrees)
+        fired = positive
+    elif name == "Threshold":
+        comparator, level = args
+        op = _COMPARE[comparator]
+        fired = (~cmp.eq(degrees, level)) if op is None else getattr(cmp, op)(degrees, level)
+    else:
+        raise ValueError(f"rule block {block.name!r}: unknown activation {name!r}")
+    if not fl8:  # fuzzylite 6 triggers only rules above 0 (Rule::trigger)
+        fired = fired & (degrees >= threshold)
+    return degrees, fired
 
 
 def large(structure: Structure) -> bool:
@@ -364,15 +418,15 @@ def _packed_inputs(P: EngineParams) -> bool:
     return any(isinstance(vp.terms, TermTable) for vp in P.inputs)
 
 
-def _group_memberships(kind, prm, x):
+def _group_memberships(kind, prm, x, sem="fuzzylite6"):
     """(n, *x.shape) memberships of n terms of one kind, parameters ``prm`` (n, k), at x;
     NaN where x is NaN (but for Constant terms), as :func:`_term_value`."""
     if kind in VECTOR_KINDS:
         p = prm.T.reshape(prm.shape[1:] + prm.shape[:1] + (1,) * x.ndim)
-        mu = _terms.KINDS[kind].membership(p, x[None])
+        mu = _terms.membership_fn(kind, sem)(p, x[None])
         mu = jnp.broadcast_to(mu, prm.shape[:1] + x.shape)
     else:
-        mu = jax.vmap(lambda q: _terms.KINDS[kind].membership(q, x))(prm)
+        mu = jax.vmap(lambda q: _terms.membership_fn(kind, sem)(q, x))(prm)
     return mu if kind == "Constant" else jnp.where(jnp.isnan(x)[None], jnp.nan, mu)
 
 
@@ -392,7 +446,7 @@ def _table_memberships(var, table: TermTable, x, used=None):
         rows = [lay.where[t][1] for t in used if lay.where[t][0] == g]
         if not rows:
             continue
-        parts.append(_group_memberships(kind, table.group_rows(g, rows), x))
+        parts.append(_group_memberships(kind, table.group_rows(g, rows), x, var.semantics))
         order += [int(k) for k, t in enumerate(used) if lay.where[t][0] == g]
     mu = parts[0] if len(parts) == 1 else jnp.concatenate(parts)
     inv = np.argsort(np.asarray(order))
@@ -415,7 +469,7 @@ def _memberships(var, vp, x):
         return None
     p = jnp.stack([jnp.asarray(q) for q in vp.terms], axis=1)  # (k, n_terms)
     p = p.reshape(p.shape + (1,) * x.ndim)
-    mu = _terms.KINDS[kinds.pop()].membership(p, x[None])
+    mu = _terms.membership_fn(kinds.pop(), var.semantics)(p, x[None])
     return jnp.where(jnp.isnan(x)[None], jnp.nan, jnp.broadcast_to(mu, p.shape[1:2] + x.shape))
 
 
@@ -664,7 +718,8 @@ def _output_table(var: OutputVariable, op, used, xs):
         tab = _table_memberships(var, pack_terms(var, op.terms), xs, used)
         if tab is not None:
             return tab
-    return jnp.stack([_term_value(var.terms[t], op.terms[t], xs, {}, 0, []) for t in used])
+    return jnp.stack([_term_value(var.terms[t], op.terms[t], xs, {}, 0, [], var.semantics)
+                      for t in used])
 
 
 def _blocks_of(a, fill=0.0):
@@ -746,7 +801,7 @@ def _aggregate_on(var: OutputVariable, op, chs, xs, env, xin, n_in, nb=0):
         used, wmax = _term_max(allterms, alldeg)
         rows = []
         for k, t in enumerate(used):
-            mu = _term_value(terms[t], op.terms[t], xs, env, n_in, xin)
+            mu = _term_value(terms[t], op.terms[t], xs, env, n_in, xin, var.semantics)
             rows.append(impl(mu, wmax[k][None] if nb else wmax[k]))
         return _fold(jnp.maximum, rows)
     s = snorm(agg)
@@ -754,7 +809,7 @@ def _aggregate_on(var: OutputVariable, op, chs, xs, env, xin, n_in, nb=0):
     for c in chs:
         impl = tnorm(c.implication or "Minimum")
         for k, t in enumerate(c.terms):
-            mu = _term_value(terms[t], op.terms[t], xs, env, n_in, xin)
+            mu = _term_value(terms[t], op.terms[t], xs, env, n_in, xin, var.semantics)
             acc = s(acc, impl(mu, c.degree[k][None] if nb else c.degree[k]))
     return acc
 
@@ -784,6 +839,8 @@ def _defuzzify(var: OutputVariable, op, chs, env, xin, n_in, dtype, method="grid
         if name == "Centroid":
             xg = xs.reshape((res,) + (1,) * nb)
             out = jnp.sum(mu * xg, axis=0) / jnp.sum(mu, axis=0)
+        elif var.semantics == "fuzzylite8":
+            out = _integral8(name, mu, xs.reshape((res,) + (1,) * nb))
         elif name == "Bisector":
             out = _bisector(mu, lo, hi, res)
         else:
@@ -801,11 +858,12 @@ def _defuzzify(var: OutputVariable, op, chs, env, xin, n_in, dtype, method="grid
     if kind == "Automatic":
         first = var.terms[chs[0].terms[0]].kind
         kind = "TakagiSugeno" if first in TSK_KINDS else "Tsukamoto"
+    fl8 = var.semantics == "fuzzylite8" and name in WEIGHTED
+    if fl8:
+        chs = [_grouped(var, chs)]
     if _weighted_by_group(var, op, chs):
         w, wz = _weighted_rows(var, op, chs, name, kind, env, xin, n_in, lo, hi, nb)
-        if name == "WeightedSum":
-            return jnp.sum(wz, axis=0), valid
-        return jnp.sum(wz, axis=0) / jnp.sum(w, axis=0), valid
+        return _weighted_result(name, w, wz, fl8), valid
     for c in chs:
         impl = tnorm(c.implication) if (name == "CenterAverage" and c.implication) else None
         for k, t in enumerate(c.terms):
@@ -817,22 +875,77 @@ def _defuzzify(var: OutputVariable, op, chs, env, xin, n_in, dtype, method="grid
                 z = _terms.center(term.kind, p)
                 w = impl(jnp.asarray(h, dtype), w) if impl else w
             elif kind == "TakagiSugeno":
-                z = _term_value(term, p, w, env, n_in, xin)
+                z = _term_value(term, p, w, env, n_in, xin, var.semantics)
             else:
-                inv = _terms.KINDS[term.kind].tsukamoto
+                inv = _terms.tsukamoto_fn(term.kind, var.semantics)
                 if inv is None:
                     raise ValueError(
                         f"output {var.name!r}: term {term.name!r} ({term.kind}) is not "
-                        "monotonic; Tsukamoto needs Ramp, Sigmoid, SShape, ZShape or Concave")
+                        f"monotonic; Tsukamoto needs one of {list(_terms.TSUKAMOTO_KINDS)}")
                 z = inv(p, w, lo, hi)
             ws.append(jnp.where(c.fired[k], w, 0.0))
             zs.append((c.fired[k], z))
     w = jnp.stack([jnp.broadcast_to(wk, bshape) for wk in ws])
     wz = jnp.stack([jnp.broadcast_to(jnp.where(f, wk * z, 0.0), bshape)
                     for wk, (f, z) in zip(ws, zs)])
+    return _weighted_result(name, w, wz, fl8), valid
+
+
+def _weighted_result(name, w, wz, fl8):
+    """Weighted average or sum of the rows (n, *batch); pyfuzzylite 8's WeightedSum is
+    (sum w z / sum w) * sum w (NaN when every weight is 0)."""
+    num, den = jnp.sum(wz, axis=0), jnp.sum(w, axis=0)
     if name == "WeightedSum":
-        return jnp.sum(wz, axis=0), valid
-    return jnp.sum(wz, axis=0) / jnp.sum(w, axis=0), valid
+        return num / den * den if fl8 else num
+    return num / den
+
+
+def _grouped(var: OutputVariable, chs) -> _Chunk:
+    """pyfuzzylite 8's ``Aggregated.grouped_terms``: one activation per term, in order of
+    first appearance, its degree the aggregation S-norm (UnboundedSum when none) of the
+    degrees of that term's activations in rule order."""
+    terms = np.concatenate([c.terms for c in chs])
+    degree = jnp.concatenate([c.degree for c in chs])
+    _, first = np.unique(terms, return_index=True)
+    used = terms[np.sort(first)]
+    agg = var.aggregation or "UnboundedSum"
+    if agg == "UnboundedSum" and len(terms) > UNROLL_MAX:
+        seg = jnp.asarray(np.searchsorted(np.sort(used), terms), np.int32)
+        total = jax.ops.segment_sum(degree, seg, num_segments=len(used))
+        rows = _select(total, np.searchsorted(np.sort(used), used))
+    else:
+        s = snorm(agg)
+        rows = []
+        for t in used:
+            sel = np.nonzero(terms == t)[0]
+            rows.append(_fold(s, [degree[int(k)] for k in sel]))
+        rows = jnp.stack(rows)
+    impl = {c.implication for c in chs}
+    return _Chunk(used, rows, jnp.ones(rows.shape, bool), impl.pop() if len(impl) == 1 else
+                  chs[0].implication)
+
+
+def _integral8(name, mu, xg):
+    """pyfuzzylite 8's Bisector and maxima defuzzifiers (``fuzzylite/defuzzifier.py``) of
+    ``mu`` (res, *batch) on the grid ``xg`` (res, 1, ...): the bisector is the mean of the
+    points whose cumulative area is nearest half the total; the maxima are the points
+    where mu is exactly its maximum and above 0 (their min, max or mean). NaN when there
+    is none (all-NaN or all-zero sets)."""
+    xs = jnp.broadcast_to(xg, mu.shape)
+    if name == "Bisector":
+        area = jnp.cumsum(jnp.where(jnp.isnan(mu), 0.0, mu), axis=0)
+        area = jnp.abs(area / area[-1:] - 0.5)
+        hit = area == jnp.min(area, axis=0, keepdims=True)
+    else:
+        hit = (mu > 0) & (mu == jnp.max(mu, axis=0, keepdims=True))
+    n = jnp.sum(hit, axis=0)
+    if name == "SmallestOfMaximum":
+        out = jnp.min(jnp.where(hit, xs, jnp.inf), axis=0)
+    elif name == "LargestOfMaximum":
+        out = jnp.max(jnp.where(hit, xs, -jnp.inf), axis=0)
+    else:
+        out = jnp.sum(jnp.where(hit, xs, 0.0), axis=0) / jnp.where(n > 0, n, 1)
+    return jnp.where(n > 0, out, jnp.nan)
 
 
 def _weighted_by_group(var: OutputVariable, op, chs) -> bool:
@@ -868,14 +981,15 @@ def _weighted_rows(var: OutputVariable, op, chs, name, kind, env, xin, n_in, lo,
                 z = _lead(jax.vmap(lambda q, k=gkind: _terms.center(k, q))(prm), nb)
                 w = impl(_lead(h.astype(d.dtype), nb), d) if impl else d
             elif kind == "TakagiSugeno":
-                z = jax.vmap(lambda q, x, t=rep: _term_value(t, q, x, env, n_in, xin))(prm, d)
+                z = jax.vmap(lambda q, x, t=rep: _term_value(t, q, x, env, n_in, xin,
+                                                             var.semantics))(prm, d)
                 w = d
             else:
-                inv = _terms.KINDS[gkind].tsukamoto
+                inv = _terms.tsukamoto_fn(gkind, var.semantics)
                 if inv is None:
                     raise ValueError(
                         f"output {var.name!r}: term {rep.name!r} ({gkind}) is not "
-                        "monotonic; Tsukamoto needs Ramp, Sigmoid, SShape, ZShape or Concave")
+                        f"monotonic; Tsukamoto needs one of {list(_terms.TSUKAMOTO_KINDS)}")
                 z = jax.vmap(lambda q, x, inv=inv: inv(q, x, lo, hi))(prm, d)
                 w = d
             w = jnp.broadcast_to(w, d.shape)
@@ -976,7 +1090,8 @@ def _centroid_by_levels(var: OutputVariable, op, chs, xs):
     used, w = _term_max(allterms, alldeg)
     n, res = len(used), xs.shape[0]
     # tables (independent of the inputs; vmap keeps them unbatched)
-    mu = jnp.stack([_terms.KINDS[var.terms[t].kind].membership(op.terms[t], xs) for t in used])
+    mu = jnp.stack([_terms.membership_fn(var.terms[t].kind, var.semantics)(op.terms[t], xs)
+                    for t in used])
     subsets = np.array([[(a >> k) & 1 for k in range(n)] for a in range(2 ** n)], bool)
     m_a = jnp.max(jnp.where(subsets[:, :, None], mu[None], 0.0), axis=1)  # (2^n, res)
     order = jnp.argsort(m_a, axis=1)
@@ -1195,7 +1310,7 @@ def _exact_centroid(var: OutputVariable, op, chs, env, xin, n_in, dtype):
 
     def g(i, x):
         t = used[i]
-        mu = _term_value(var.terms[t], op.terms[t], x, env, n_in, xin)
+        mu = _term_value(var.terms[t], op.terms[t], x, env, n_in, xin, var.semantics)
         return impl(mu, ws[i])
 
     cuts = [jnp.stack([lo, hi])]
@@ -1205,8 +1320,10 @@ def _exact_centroid(var: OutputVariable, op, chs, env, xin, n_in, dtype):
         if impl_name == "Minimum":
             # crossings of each segment of mu_t with the level w_t
             a, b = v[:-1], v[1:]
-            mu_a = _term_value(var.terms[t], op.terms[t], a + (b - a) / 3, env, n_in, xin)
-            mu_b = _term_value(var.terms[t], op.terms[t], a + 2 * (b - a) / 3, env, n_in, xin)
+            mu_a = _term_value(var.terms[t], op.terms[t], a + (b - a) / 3, env, n_in, xin,
+                               var.semantics)
+            mu_b = _term_value(var.terms[t], op.terms[t], a + 2 * (b - a) / 3, env, n_in, xin,
+                               var.semantics)
             slope = safe_div(mu_b - mu_a, (b - a) / 3)
             x0 = a + (b - a) / 3
             xc = x0 + safe_div(ws[i] - mu_a, slope)

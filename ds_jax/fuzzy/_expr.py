@@ -15,9 +15,11 @@ Grammar (fuzzylite 6 ``Function``), precedence from low to high::
     *  /  %         (left associative; % is C fmod)
     -  +  !  not    (unary prefix)
     ^               (power, right associative; binds tighter than unary minus)
+    ~               (unary negation, fuzzylite's first-order operator: tightest)
 
-so ``-2^2 == -4``, ``2^3^2 == 512`` and ``2^-1 == 0.5``.  Function calls use
-parentheses and commas; ``pi`` and ``e`` are constants; any other name is a variable.
+so ``-2^2 == -4``, ``~2^2 == 4``, ``2^3^2 == 512`` and ``2^-1 == 0.5``.  Function calls
+use parentheses and commas; ``pi``, ``e``, ``inf`` and ``nan`` are constants (fuzzylite
+reads the last two as numbers); any other name is a variable.
 """
 
 from __future__ import annotations
@@ -106,7 +108,7 @@ _ARITY: dict[str, int] = {
     **{name: 2 for name in _BINARY_FUNCTIONS},
 }
 
-_CONSTANTS: dict[str, float] = {"pi": math.pi, "e": math.e}
+_CONSTANTS: dict[str, float] = {"pi": math.pi, "e": math.e, "inf": math.inf, "nan": math.nan}
 
 _BINARY_OPERATORS: dict[str, Callable[[Any, Any], jax.Array]] = {
     "or": lambda a, b: _truth((a != 0) | (b != 0), a, b),
@@ -122,10 +124,16 @@ _BINARY_OPERATORS: dict[str, Callable[[Any, Any], jax.Array]] = {
 _UNARY_OPERATORS: dict[str, Callable[[Any], jax.Array]] = {
     "-": jnp.negative,
     "!": lambda a: _truth(a == 0, a),
+    "~": jnp.negative,
 }
 
 # Binding strengths.  Unary prefix operators sit between * / % and ^.
 _PREC_OR, _PREC_AND, _PREC_ADD, _PREC_MUL, _PREC_UNARY, _PREC_POW, _PREC_ATOM = range(1, 8)
+
+# fuzzylite's '~' (negate) is a first-order operator like '!' there: it binds tighter
+# than '^', so '~2^2' is (-2)^2
+_PREC_NEG = _PREC_POW + 0.5
+_UNARY_PRECEDENCE = {"-": _PREC_UNARY, "+": _PREC_UNARY, "!": _PREC_UNARY, "~": _PREC_NEG}
 
 _BINARY_PRECEDENCE: dict[str, int] = {
     "or": _PREC_OR,
@@ -148,7 +156,7 @@ _NAME_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_.]*")
 _WORD_CHARS = frozenset("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789_.")
 _DIGITS = frozenset("0123456789")
 _WHITESPACE = frozenset(" \t\r\n\f\v")
-_SYMBOLS = frozenset("+-*/%^!(),")
+_SYMBOLS = frozenset("+-*/%^!~(),")
 _KEYWORD_OPERATORS = frozenset({"and", "or", "not"})
 
 # Token kinds.
@@ -207,7 +215,7 @@ def _tokenize(text: str) -> list[tuple[str, Any, str]]:
 #   ("num", value)          push a finite, non-negative float literal
 #   ("const", name)         push pi or e
 #   ("var", name)           push env[name]
-#   ("unary", op)           op in {"-", "!"}
+#   ("unary", op)           op in {"-", "!", "~"}
 #   ("binary", op)          op in _BINARY_OPERATORS
 #   ("call", name, arity)   call a function on the top `arity` values
 
@@ -278,8 +286,8 @@ def _parse(text: str) -> tuple[tuple[tuple[Any, ...], ...], tuple[str, ...]]:
                     output.append(("var", value))
                     variables.setdefault(value, None)
                 expect_operand = False
-            elif kind == _SYM and value in ("-", "+", "!"):
-                stack.append([_OP_UNARY, value, _PREC_UNARY, 0])
+            elif kind == _SYM and value in _UNARY_PRECEDENCE:
+                stack.append([_OP_UNARY, value, _UNARY_PRECEDENCE[value], 0])
             elif kind == _SYM and value == "(":
                 depth += 1
                 if depth > MAX_DEPTH:
@@ -406,7 +414,7 @@ class Expression:
     Attributes:
         text: the original formula.
         variables: free variable names in order of first appearance, without duplicates
-            and without the constants ``pi`` and ``e``.
+            and without the constants ``pi``, ``e``, ``inf`` and ``nan``.
     """
 
     text: str
@@ -481,9 +489,10 @@ class Expression:
                 stack.append((instruction[1], _PREC_ATOM))
             elif op == "unary":
                 operand, prec = stack.pop()
-                if prec < _PREC_UNARY:
+                own = _UNARY_PRECEDENCE[instruction[1]]
+                if prec < own:
                     operand = f"({operand})"
-                stack.append((f"{instruction[1]}{operand}", _PREC_UNARY))
+                stack.append((f"{instruction[1]}{operand}", own))
             elif op == "binary":
                 symbol = instruction[1]
                 prec = _BINARY_PRECEDENCE[symbol]
@@ -516,7 +525,9 @@ def parse_expression(text: str) -> Expression:
     Supported: decimal numbers (``1``, ``.5``, ``2.5E+2``), variables
     (``[A-Za-z_][A-Za-z0-9_.]*``), the constants ``pi`` and ``e``, the operators
     ``or and + - * / % ^`` (low to high precedence, ``^`` right associative), unary
-    ``- + ! not`` (binding tighter than ``*`` but looser than ``^``), parentheses and the
+    ``- + ! not`` (binding tighter than ``*`` but looser than ``^``), unary ``~``
+    (negation binding tightest, as in fuzzylite), the constants ``inf`` and ``nan``,
+    parentheses and the
     fuzzylite functions (``sin``, ``pow``, ``max``, ``gt``, ...).
 
     Args:

@@ -23,7 +23,7 @@ import numpy as np
 from . import _terms
 from ._errors import FllError
 from ._expr import parse_expression
-from ._norms import HEDGES, SNORMS, TNORMS
+from ._norms import FUNCTION_NORMS, HEDGE_FUNCTION, HEDGES, SNORMS, TNORMS, formula
 from ._structure import (
     Conclusion,
     EngineParams,
@@ -58,15 +58,18 @@ _READ_CHUNK = 1 << 20
 
 # term parameters that may be infinite, and with which sign: fuzzylite's open shoulders
 # (the membership code gives them meaning); every other parameter must be finite
-_INFINITE_OK = {("Triangle", 0): -1, ("Triangle", 2): 1, ("Trapezoid", 0): -1,
-                ("Trapezoid", 1): -1, ("Trapezoid", 2): 1, ("Trapezoid", 3): 1}
+_INFINITE_OK = {("Triangle", 0): (-1,), ("Triangle", 2): (1,), ("Trapezoid", 0): (-1,),
+                ("Trapezoid", 1): (-1,), ("Trapezoid", 2): (1,), ("Trapezoid", 3): (1,),
+                ("Binary", 1): (-1, 1)}  # Binary's direction: only its sign counts
 
 _DEFUZZ = ("Centroid", "Bisector", "MeanOfMaximum", "SmallestOfMaximum", "LargestOfMaximum",
            "WeightedAverage", "WeightedSum", "ExactCentroid", "CenterAverage")
 _WEIGHTED_TYPES = ("TakagiSugeno", "Tsukamoto", "Automatic")
 INTEGRAL_DEFUZZIFIERS = ("Centroid", "Bisector", "MeanOfMaximum", "SmallestOfMaximum",
                          "LargestOfMaximum", "ExactCentroid")  # need a finite range
-_ACTIVATIONS = ("General",)
+_ACTIVATIONS = ("General", "First", "Last", "Highest", "Lowest", "Proportional", "Threshold")
+COMPARATORS = ("<", "<=", "==", "!=", ">=", ">")  # of the Threshold activation
+_RULE_WORDS = ("if", "is", "and", "or", "then", "with", "(", ")")
 
 
 def _number(tok: str, line: int) -> float:
@@ -206,6 +209,7 @@ class _Block:
         self.enabled = True
         self.conjunction = self.disjunction = self.implication = None
         self.activation = "General"
+        self.activation_args: tuple = ()
         self.rules: list = []  # (text, line)
         self.description = ""
 
@@ -213,9 +217,88 @@ class _Block:
 def _norm_value(tok, table, line, what):
     if tok in ("", "none"):
         return None
+    head, _, rest = tok.partition(" ")
+    fn_name = FUNCTION_NORMS[what]
+    if head == fn_name:
+        try:
+            formula(rest.strip(), ("a", "b"))
+        except FllError as e:
+            raise FllError(f"in {fn_name}: {e.base}", line, e.token or head) from None
+        except ValueError as e:
+            raise FllError(f"{fn_name}: {e}", line, rest.strip() or head) from None
+        return f"{fn_name} {rest.strip()}"
     if tok not in table:
-        raise FllError(f"unknown {what}; expected one of {sorted(table)} or none", line, tok)
+        raise FllError(f"unknown {what}; expected one of {sorted(table)}, "
+                       f"'{fn_name} <formula in a and b>' or none", line, head)
     return tok
+
+
+def _activation(value, line):
+    """``(name, args)`` of an ``activation:`` line of fuzzylite 6+ (pyfuzzylite 8's
+    parameters: First/Last ``[rules threshold]``, Highest/Lowest ``[rules]``, Threshold
+    ``[comparator threshold]``), with the defaults filled in."""
+    parts = value.split()
+    if not parts or parts[0] == "none":
+        return "General", ()
+    name, args = parts[0], parts[1:]
+    if name not in _ACTIVATIONS:
+        raise FllError(f"unknown activation method; expected one of {list(_ACTIVATIONS)}",
+                       line, name)
+
+    def rules(tok):
+        n = _number(tok, line)
+        if not math.isfinite(n) or n != int(n) or n < 0:
+            raise FllError(f"{name}: the number of rules must be an integer >= 0", line, tok)
+        return int(n)
+
+    def level(tok):
+        t = _number(tok, line)
+        if math.isnan(t):
+            raise FllError(f"{name}: the threshold must be a number", line, tok)
+        return t
+
+    if name in ("First", "Last"):
+        if len(args) not in (0, 2):
+            raise FllError(f"{name} takes two parameters (rules threshold) or none", line,
+                           args[0])
+        return name, (rules(args[0]), level(args[1])) if args else (1, 0.0)
+    if name in ("Highest", "Lowest"):
+        if len(args) > 1:
+            raise FllError(f"{name} takes one parameter (rules) or none", line, args[1])
+        return name, (rules(args[0]) if args else 1,)
+    if name == "Threshold":
+        if len(args) not in (0, 2):
+            raise FllError("Threshold takes two parameters (comparator threshold) or none",
+                           line, args[0])
+        if args and args[0] not in COMPARATORS:
+            raise FllError(f"Threshold comparator must be one of {list(COMPARATORS)}", line,
+                           args[0])
+        return name, (args[0], level(args[1])) if args else (">", 0.0)
+    if args:
+        raise FllError(f"{name} takes no parameters", line, args[0])
+    return name, ()
+
+
+def _hedge_line(value, line, hedges, variables_seen):
+    """A ``hedge: NAME HedgeFunction <formula in x>`` line (ds_jax's FLL extension)."""
+    parts = value.split(None, 2)
+    if variables_seen:
+        raise FllError("a 'hedge:' line belongs right after 'Engine:', before the variables",
+                       line, "hedge")
+    if len(parts) < 3 or parts[1] != HEDGE_FUNCTION:
+        raise FllError(f"expected 'hedge: NAME {HEDGE_FUNCTION} <formula in x>'", line,
+                       parts[1] if len(parts) > 1 else "hedge")
+    name, text = parts[0], parts[2].strip()
+    if name in HEDGES or name in _RULE_WORDS or any(n == name for n, _ in hedges):
+        raise FllError("hedge name is taken (a built-in hedge, a rule keyword, or declared "
+                       "twice)", line, name)
+    try:
+        formula(text, ("x",))
+    except FllError as e:
+        raise FllError(f"in hedge {name!r}: {e.base}", line, e.token or name) from None
+    except ValueError as e:
+        raise FllError(f"hedge {name!r}: {e}", line, text) from None
+    hedges.append((name, text))
 
 
 def parse_fll(path_or_text, default_resolution: int = 100, duplicate_terms: str = "error",
@@ -236,6 +319,7 @@ def parse_fll(path_or_text, default_resolution: int = 100, duplicate_terms: str 
     outputs: list[_Var] = []
     var_lines: dict[str, tuple[int, bool]] = {}  # name -> (line, is an output)
     blocks: list[_Block] = []
+    hedges: list = []  # (name, formula) of 'hedge:' lines
     current = None
     n_rules = 0
     first = True
@@ -281,6 +365,9 @@ def parse_fll(path_or_text, default_resolution: int = 100, duplicate_terms: str 
             else:
                 current.description = value
             continue
+        if key == "hedge":  # no variable or block has this key
+            _hedge_line(value, ln, hedges, bool(inputs or outputs or blocks))
+            continue
         if current is None:
             raise FllError("this key belongs to a variable or rule block", ln, key)
         if isinstance(current, _Var):
@@ -296,7 +383,7 @@ def parse_fll(path_or_text, default_resolution: int = 100, duplicate_terms: str 
     if first:
         raise FllError(f"{where} is not an FLL engine: it is empty or only comments")
     return _build(name, description, inputs, outputs, blocks, dialect, default_resolution,
-                  duplicate_terms, semantics)
+                  duplicate_terms, semantics, hedges=tuple(hedges))
 
 
 def _check_term_numbers(kname: str, tname: str, nums: list, ln: int):
@@ -305,10 +392,11 @@ def _check_term_numbers(kname: str, tname: str, nums: list, ln: int):
         if math.isnan(x):
             raise FllError(f"term {tname!r} ({kname}) has a nan parameter (#{i + 1}); "
                            "term parameters must be numbers", ln, tname)
-        if math.isinf(x) and _INFINITE_OK.get((kname, i)) != (1 if x > 0 else -1):
+        if math.isinf(x) and (1 if x > 0 else -1) not in _INFINITE_OK.get((kname, i), ()):
             raise FllError(f"term {tname!r} ({kname}) has an infinite parameter (#{i + 1}); "
-                           "only the outer vertices of Triangle (-inf first, inf last) and "
-                           "Trapezoid (-inf first two, inf last two) may be infinite",
+                           "only the outer vertices of Triangle (-inf first, inf last), "
+                           "Trapezoid (-inf first two, inf last two) and the direction of "
+                           "Binary may be infinite",
                            ln, tname)
 
 
@@ -411,9 +499,8 @@ def _block_key(b: _Block, key, value, ln, dialect):
     elif key == "activation":
         if dialect == 5:
             b.implication = _norm_value(value, TNORMS, ln, "T-norm")
-        elif value not in ("", "none") and value.split()[0] not in _ACTIVATIONS:
-            raise FllError(f"activation method not supported; supported: {list(_ACTIVATIONS)}",
-                           ln, value.split()[0])
+        else:
+            b.activation, b.activation_args = _activation(value, ln)
     else:
         raise FllError("unknown key for a rule block", ln, key)
 
@@ -426,7 +513,8 @@ class _RuleParser:
     """Parses one rule; ``inputs``/``outputs`` map a variable's name to its index, and
     each variable's ``term_index`` a term's name to its index (built once per engine)."""
 
-    def __init__(self, text, ln, inputs, outputs, ivars, ovars):
+    def __init__(self, text, ln, inputs, outputs, ivars, ovars, hedges=HEDGES):
+        self.hedges = hedges
         self.toks = _tokens(text)
         self.i = 0
         self.n_props = 0
@@ -513,11 +601,11 @@ class _RuleParser:
             t = self.take("a term")
             nxt = self.peek()
             ends = nxt in (None, "and", "or", "then", "with", ")")
-            if t in names and (t not in HEDGES or ends):
+            if t in names and (t not in self.hedges or ends):
                 return tuple(hedges), names[t]
             if len(hedges) >= MAX_HEDGES:
                 raise FllError(f"more than {MAX_HEDGES} hedges on one term", self.ln, t)
-            if t in HEDGES:
+            if t in self.hedges:
                 if t == "any":
                     if not allow_any:
                         raise FllError("'any' is not allowed in a consequent", self.ln, t)
@@ -538,6 +626,24 @@ class _RuleParser:
         return Conclusion(self.outputs[t], term, hedges)
 
 
+def _uses_outputs(node) -> bool:
+    if isinstance(node, Proposition):
+        return node.output
+    return _uses_outputs(node.left) or _uses_outputs(node.right)
+
+
+def fl8_refusal(out_vars, blocks):
+    """``(output index, reason)`` of what pyfuzzylite 8 raises for while processing (so
+    ds_jax refuses it when building), or None."""
+    for o, v in enumerate(out_vars):
+        if v.aggregation is None and v.defuzzifier in INTEGRAL_DEFUZZIFIERS and any(
+                c.var == o for b in blocks for r in b.rules for c in r.consequents):
+            return o, (f"output {v.name!r} has no aggregation but is defuzzified by "
+                       f"{v.defuzzifier}: pyfuzzylite 8 raises for it (it triggers every "
+                       "rule); give it an aggregation")
+    return None
+
+
 def _uses_op(node, op):
     if isinstance(node, Proposition):
         return False
@@ -545,10 +651,12 @@ def _uses_op(node, op):
 
 
 def _build(name, description, inputs, outputs, blocks, dialect, default_resolution,
-           duplicate_terms="error", semantics="fuzzylite6"):
+           duplicate_terms="error", semantics="fuzzylite6", *, hedges=()):
     """``(Structure, EngineParams)`` of parsed variables and blocks (``_Var``/``_Block``);
-    the readers of other formats build through here too."""
+    the readers of other formats build through here too. ``hedges``: formula hedges
+    ``(name, formula in x)`` the rules may use."""
     check_semantics(semantics)
+    hedge_names = set(HEDGES) | {n for n, _ in hedges}
     # variable names are unique (checked where they are declared)
     for v in inputs + outputs:
         v.term_index = {}
@@ -572,7 +680,7 @@ def _build(name, description, inputs, outputs, blocks, dialect, default_resoluti
     in_vars, in_params = [], []
     for v in inputs:
         in_vars.append(InputVariable(v.name, tuple(t for t, _ in v.terms), v.enabled,
-                                     v.lock_range, v.description))
+                                     v.lock_range, v.description, semantics))
         in_params.append(VariableParams(np.asarray(v.range, np.float64),
                                         tuple(p for _, p in v.terms)))
     out_vars, out_params = [], []
@@ -580,7 +688,8 @@ def _build(name, description, inputs, outputs, blocks, dialect, default_resoluti
         res = v.resolution if v.resolution is not None else default_resolution
         out_vars.append(OutputVariable(v.name, tuple(t for t, _ in v.terms), v.enabled,
                                        v.lock_range, v.lock_previous, v.aggregation,
-                                       v.defuzzifier, res, v.weighted_type, v.description))
+                                       v.defuzzifier, res, v.weighted_type, v.description,
+                                       semantics))
         out_params.append(OutputParams(np.asarray(v.range, np.float64),
                                        np.asarray(v.default, np.float64),
                                        tuple(p for _, p in v.terms)))
@@ -591,18 +700,25 @@ def _build(name, description, inputs, outputs, blocks, dialect, default_resoluti
             if len(text) > MAX_RULE_LENGTH:
                 raise FllError(f"rule longer than {MAX_RULE_LENGTH:,} characters", ln, "rule")
             ante, cons, weight = _RuleParser(text, ln, in_index, out_index, inputs,
-                                             outputs).parse()
+                                             outputs, hedge_names).parse()
             if _uses_op(ante, "and") and b.conjunction is None:
                 raise FllError("rule uses 'and' but the block's conjunction is none", ln, "and")
             if _uses_op(ante, "or") and b.disjunction is None:
                 raise FllError("rule uses 'or' but the block's disjunction is none", ln, "or")
+            if b.activation != "General" and _uses_outputs(ante):
+                raise FllError(f"activation {b.activation} with a rule that reads an output "
+                               "variable is not supported (use General)", ln, "rule")
             rules.append(Rule(text, ante, cons))
             w.append(weight)
         rb.append(RuleBlock(b.name, tuple(rules), b.enabled, b.conjunction, b.disjunction,
-                            b.implication, b.activation, b.description))
+                            b.implication, b.activation, b.description,
+                            getattr(b, "activation_args", ())))
         weights.append(np.asarray(w, np.float64))
+    why = fl8_refusal(out_vars, rb) if semantics == "fuzzylite8" else None
+    if why:
+        raise FllError(why[1], outputs[why[0]].line, outputs[why[0]].name)
     structure = Structure(name, tuple(in_vars), tuple(out_vars), tuple(rb), dialect, description,
-                          semantics=semantics)
+                          semantics=semantics, hedges=tuple(hedges))
     params = EngineParams(tuple(in_params), tuple(out_params), tuple(weights))
     return structure, params
 
@@ -647,6 +763,8 @@ def format_fll(structure: Structure, params: EngineParams, dialect: int | None =
     lines = [f"Engine: {S.name}"]
     if S.description:
         lines.append(f"description: {S.description}")
+    for hname, text in S.hedges:  # ds_jax's extension (fuzzylite has no spelling for it)
+        lines.append(f"hedge: {hname} {HEDGE_FUNCTION} {text}")
 
     def terms(var, vp):
         for t, p in zip(var.terms, vp.terms):
@@ -699,7 +817,9 @@ def format_fll(structure: Structure, params: EngineParams, dialect: int | None =
         lines.append(f"  disjunction: {blk.disjunction or 'none'}")
         if d >= 6:
             lines.append(f"  implication: {blk.implication or 'none'}")
-            lines.append(f"  activation: {blk.activation}")
+            args = " ".join(_fmt(a) if isinstance(a, float) else str(a)
+                            for a in blk.activation_args)
+            lines.append(f"  activation: {blk.activation}" + (f" {args}" if args else ""))
         else:
             lines.append(f"  activation: {blk.implication or 'none'}")
         for rule, wt in zip(blk.rules, np.asarray(w, np.float64).tolist()):

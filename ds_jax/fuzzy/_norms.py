@@ -1,14 +1,20 @@
 """T-norms, S-norms and hedges of fuzzylite 6, elementwise in jax.numpy.
 
 Each norm is a pure function ``(a, b) -> c`` on arrays in [0, 1]. Names are fuzzylite's.
+Formula-defined norms (pyfuzzylite 8's ``TNormFunction``/``SNormFunction``) are named by
+their text, ``"TNormFunction <formula in a and b>"``, and formula-defined hedges
+(``HedgeFunction``) by ``(name, formula in x)`` pairs; the formulas go through the
+project's own parser (``_expr``), never ``eval``.
 """
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 
 import jax.numpy as jnp
 
+from ._expr import Expression, parse_expression
 from ._ops import is_eq, is_gt, is_le, is_lt, safe_div
 
 
@@ -80,17 +86,58 @@ HEDGES: dict[str, Callable] = {
 """fuzzylite's hedges by name. ``any`` is special-cased in propositions (see engine)."""
 
 
-def tnorm(name: str) -> Callable:
-    """The T-norm called ``name``; ValueError listing the known ones otherwise."""
+FUNCTION_NORMS = {"T-norm": "TNormFunction", "S-norm": "SNormFunction"}
+HEDGE_FUNCTION = "HedgeFunction"
+
+
+@functools.lru_cache(maxsize=512)
+def formula(text: str, allowed: tuple[str, ...]) -> Expression:
+    """The parsed ``text``, whose variables must be among ``allowed``; ValueError
+    (or FllError for a syntax error) naming what is wrong."""
+    expr = parse_expression(text)
+    bad = [v for v in expr.variables if v not in allowed]
+    if bad:
+        raise ValueError(f"formula {text!r} reads {bad[0]!r}; it may read only "
+                         f"{' and '.join(allowed)}")
+    return expr
+
+
+def _broadcast(out, *args):
+    shape = jnp.broadcast_shapes(*(jnp.shape(a) for a in args))
+    return jnp.broadcast_to(out, shape)
+
+
+def _norm(name: str, what: str, table: dict) -> Callable:
+    fn_name = FUNCTION_NORMS[what]
+    head, _, rest = name.partition(" ")
+    if head == fn_name and rest.strip():
+        expr = formula(rest.strip(), ("a", "b"))
+        return lambda a, b: _broadcast(expr({"a": a, "b": b}), a, b)
     try:
-        return TNORMS[name]
+        return table[name]
     except KeyError:
-        raise ValueError(f"unknown T-norm {name!r}; expected one of {sorted(TNORMS)}") from None
+        raise ValueError(f"unknown {what} {name!r}; expected one of {sorted(table)} or "
+                         f"'{fn_name} <formula in a and b>'") from None
+
+
+def tnorm(name: str) -> Callable:
+    """The T-norm called ``name`` (or ``"TNormFunction <formula>"``); ValueError listing
+    the known ones otherwise."""
+    return _norm(name, "T-norm", TNORMS)
 
 
 def snorm(name: str) -> Callable:
-    """The S-norm called ``name``; ValueError listing the known ones otherwise."""
-    try:
-        return SNORMS[name]
-    except KeyError:
-        raise ValueError(f"unknown S-norm {name!r}; expected one of {sorted(SNORMS)}") from None
+    """The S-norm called ``name`` (or ``"SNormFunction <formula>"``); ValueError listing
+    the known ones otherwise."""
+    return _norm(name, "S-norm", SNORMS)
+
+
+def hedge_table(custom: tuple = ()) -> dict[str, Callable]:
+    """``HEDGES`` plus the formula hedges ``custom`` (``(name, formula in x)`` pairs)."""
+    if not custom:
+        return HEDGES
+    table = dict(HEDGES)
+    for name, text in custom:
+        expr = formula(text, ("x",))
+        table[name] = lambda x, e=expr: _broadcast(e({"x": x}), x)
+    return table

@@ -8,6 +8,9 @@ norm and defuzzifier here uses these helpers. All are elementwise and safe under
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import NamedTuple
+
 import jax.numpy as jnp
 
 MACHEPS = 1e-6
@@ -36,6 +39,23 @@ def is_gt(a, b):
 def is_ge(a, b):
     """``a > b`` or ``is_eq(a, b)``."""
     return (a > b) | is_eq(a, b)
+
+
+class Comparisons(NamedTuple):
+    """A set of the five comparisons, so code can run tolerant or exact."""
+
+    lt: Callable
+    le: Callable
+    eq: Callable
+    gt: Callable
+    ge: Callable
+
+
+TOL = Comparisons(is_lt, is_le, is_eq, is_gt, is_ge)
+"""fuzzylite 6's tolerant comparisons (``Op::isLt``, ...)."""
+
+EXACT = Comparisons(jnp.less, jnp.less_equal, jnp.equal, jnp.greater, jnp.greater_equal)
+"""Plain IEEE comparisons, as pyfuzzylite 8 writes its terms (``x < a`` on arrays)."""
 
 
 def safe_div(num, den):

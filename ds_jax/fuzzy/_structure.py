@@ -36,11 +36,15 @@ class Term:
 
 @dataclasses.dataclass(frozen=True)
 class InputVariable:
+    """An input variable's static part; ``semantics`` is the engine's (set by the
+    builder, so the term functions of that semantics are used)."""
+
     name: str
     terms: tuple[Term, ...]
     enabled: bool = True
     lock_range: bool = False
     description: str = ""
+    semantics: str = "fuzzylite6"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,6 +58,7 @@ class OutputVariable:
             ExactCentroid and CenterAverage; None when the file says none.
         resolution: grid size of the integral defuzzifiers.
         weighted_type: TakagiSugeno, Tsukamoto or Automatic (weighted defuzzifiers).
+        semantics: the engine's semantics (set by the builder).
     """
 
     name: str
@@ -66,6 +71,7 @@ class OutputVariable:
     resolution: int = 100
     weighted_type: str = "Automatic"
     description: str = ""
+    semantics: str = "fuzzylite6"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -116,6 +122,8 @@ class RuleBlock:
     implication: str | None = None
     activation: str = "General"
     description: str = ""
+    activation_args: tuple = ()  # First/Last (rules, threshold), Highest/Lowest (rules,),
+    #                              Threshold (comparator, threshold); () for the others
 
 
 @dataclasses.dataclass(frozen=True)
@@ -133,6 +141,9 @@ class Structure:
             large batches sharing one parameter set). Same sum, other order.
         semantics: ``"fuzzylite6"`` (fuzzylite 6.0 C++, the default) or ``"fuzzylite8"``
             (pyfuzzylite 8.0.6 / fuzzylite C++ main); docs/fuzzy.md lists the differences.
+            Every variable carries the same value (``Engine.with_semantics`` changes all).
+        hedges: formula-defined hedges ``(name, formula in x)`` that rules may use like
+            ``very`` (FLL extension ``hedge: NAME HedgeFunction <formula>``).
     """
 
     name: str
@@ -144,9 +155,14 @@ class Structure:
     threshold: float = 1e-6
     centroid_method: str = "grid"
     semantics: str = "fuzzylite6"
+    hedges: tuple[tuple[str, str], ...] = ()
 
     def __post_init__(self):
         check_semantics(self.semantics)
+        odd = [v.name for v in self.inputs + self.outputs if v.semantics != self.semantics]
+        if odd:
+            raise ValueError(f"variables {odd} do not carry the engine's semantics "
+                             f"{self.semantics!r}; change it with Engine.with_semantics")
 
 
 SEMANTICS = ("fuzzylite6", "fuzzylite8")

@@ -1,4 +1,4 @@
-"""Membership functions ("terms") of fuzzylite 6 and the thesis's pseudo-trapezoid.
+"""Membership functions ("terms") of fuzzylite 6 and 8 and the thesis's pseudo-trapezoid.
 
 Every term is a pure function ``membership(p, x)`` of its parameter vector ``p`` (a 1-D
 array, the last entry the term's height where the kind has one) and the point ``x``
@@ -7,17 +7,25 @@ comparisons included, return NaN for NaN ``x`` and are safe under ``jit``/``vmap
 
 Monotonic kinds also have ``tsukamoto(p, w, lo, hi)``, the inverse used by Tsukamoto
 inference (fuzzylite 7 form; see docs/fuzzy.md for why 5.x/6.0 references differ).
+
+Under ``semantics="fuzzylite8"`` (pyfuzzylite 8.0.6, ``fuzzylite/term.py``) a kind may
+have other functions (``membership8``, ``tsukamoto8``): pyfuzzylite compares with plain
+IEEE comparisons instead of fuzzylite 6's 1e-6 tolerance, a Ramp with start == end is
+NaN, Discrete interpolates with ``numpy.interp``, Rectangle takes its ends in either
+order, and the SShape/ZShape inverses are NaN outside [0, height] (no clamp).
+:func:`membership_fn` and :func:`tsukamoto_fn` pick the function of a semantics.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable
 
 import jax.numpy as jnp
 import numpy as np
 
-from ._ops import is_eq, is_ge, is_gt, is_le, is_lt, safe_div
+from ._ops import EXACT, TOL, safe_div
 
 
 @dataclasses.dataclass(frozen=True)
@@ -33,6 +41,8 @@ class TermKind:
         piecewise_linear: whether the exact centroid can integrate it.
         order: ordering constraint checked at load time, as pairs of parameter indices
             ``(i, j)`` that must satisfy ``p[i] <= p[j]``.
+        membership8, tsukamoto8: the pyfuzzylite 8 functions where they differ (None:
+            the same as ``membership``/``tsukamoto``).
     """
 
     name: str
@@ -42,6 +52,8 @@ class TermKind:
     tsukamoto: Callable | None = None
     piecewise_linear: bool = False
     order: tuple[tuple[int, int], ...] = ()
+    membership8: Callable | None = None
+    tsukamoto8: Callable | None = None
 
 
 def _h(p):
@@ -61,38 +73,86 @@ def _w(p, w):
     return w / p[-1]
 
 
-def _triangle(p, x):  # fuzzylite Triangle
+def _triangle(p, x, cmp=TOL):  # fuzzylite Triangle
     a, b, c = p[0], p[1], p[2]
     left = jnp.where(a == -jnp.inf, 1.0, safe_div(x - a, b - a))
     right = jnp.where(c == jnp.inf, 1.0, safe_div(c - x, c - b))
-    mu = jnp.where(is_lt(x, b), left, right)
-    mu = jnp.where(is_eq(x, b), 1.0, mu)
-    mu = jnp.where(is_lt(x, a) | is_gt(x, c), 0.0, mu)
+    mu = jnp.where(cmp.lt(x, b), left, right)
+    mu = jnp.where(cmp.eq(x, b), 1.0, mu)
+    mu = jnp.where(cmp.lt(x, a) | cmp.gt(x, c), 0.0, mu)
     return _h(p) * mu
 
 
-def _trapezoid(p, x):  # fuzzylite Trapezoid; ch.4 eq.1 pseudo-trapezoid
+def _trapezoid(p, x, cmp=TOL):  # fuzzylite Trapezoid; ch.4 eq.1 pseudo-trapezoid
     a, b, c, d = p[0], p[1], p[2], p[3]
     rise = jnp.where(a == -jnp.inf, 1.0, jnp.minimum(1.0, safe_div(x - a, b - a)))
     fall = jnp.where(d == jnp.inf, 1.0, safe_div(d - x, d - c))
-    mu = jnp.where(is_lt(x, d), fall, jnp.where(d == jnp.inf, 1.0, 0.0))
-    mu = jnp.where(is_le(x, c), 1.0, mu)
-    mu = jnp.where(is_lt(x, b), rise, mu)
-    mu = jnp.where(is_lt(x, a) | is_gt(x, d), 0.0, mu)
+    mu = jnp.where(cmp.lt(x, d), fall, jnp.where(d == jnp.inf, 1.0, 0.0))
+    mu = jnp.where(cmp.le(x, c), 1.0, mu)
+    mu = jnp.where(cmp.lt(x, b), rise, mu)
+    mu = jnp.where(cmp.lt(x, a) | cmp.gt(x, d), 0.0, mu)
     return _h(p) * mu
 
 
-def _rectangle(p, x):
+def _rectangle(p, x, cmp=TOL):
     s, e = p[0], p[1]
-    return _h(p) * jnp.where(is_lt(x, s) | is_gt(x, e), 0.0, 1.0)
+    return _h(p) * jnp.where(cmp.lt(x, s) | cmp.gt(x, e), 0.0, 1.0)
 
 
-def _ramp(p, x):
+def _ramp(p, x, cmp=TOL):
     s, e = p[0], p[1]
-    up = jnp.where(is_le(x, s), 0.0, jnp.where(is_ge(x, e), 1.0, safe_div(x - s, e - s)))
-    down = jnp.where(is_ge(x, s), 0.0, jnp.where(is_le(x, e), 1.0, safe_div(s - x, s - e)))
-    mu = jnp.where(is_lt(s, e), up, down)
-    return _h(p) * jnp.where(is_eq(s, e), 0.0, mu)
+    up = jnp.where(cmp.le(x, s), 0.0, jnp.where(cmp.ge(x, e), 1.0, safe_div(x - s, e - s)))
+    down = jnp.where(cmp.ge(x, s), 0.0, jnp.where(cmp.le(x, e), 1.0, safe_div(s - x, s - e)))
+    mu = jnp.where(cmp.lt(s, e), up, down)
+    return _h(p) * jnp.where(cmp.eq(s, e), 0.0, mu)
+
+
+def _ramp8(p, x):  # pyfuzzylite 8: NaN when start == end
+    return jnp.where(p[0] == p[1], jnp.nan, _ramp(p, x, EXACT))
+
+
+def _rectangle8(p, x):  # pyfuzzylite 8: the ends in either order
+    q = jnp.stack([jnp.minimum(p[0], p[1]), jnp.maximum(p[0], p[1]), p[-1]])
+    return _rectangle(q, x, EXACT)
+
+
+def _root(v, inside, clamp):
+    """sqrt(v) where ``inside`` (0 elsewhere, so no NaN gradient leaks from outside);
+    ``clamp``: max(v, 0) first (fuzzylite 6 style), else a rounding-negative v at an
+    end point is NaN, as pyfuzzylite 8 computes it."""
+    v = jnp.where(inside, v, 0.0)
+    return jnp.sqrt(jnp.maximum(v, 0.0) if clamp else v)
+
+
+def _arc(p, x, cmp=TOL, clamp=True):  # pyfuzzylite 8 Arc: a quarter circle, start to end
+    s, e = p[0], p[1]
+    r = e - s
+    left, right = s > e, s < e  # c = s + r = e: the centre of the circle
+    inside = (left & cmp.le(e, x) & cmp.le(x, s)) | (right & cmp.le(s, x) & cmp.le(x, e))
+    beyond = (left & cmp.lt(x, e)) | (right & cmp.gt(x, e))
+    root = _root(r * r - (x - e) ** 2, inside, clamp)
+    return _h(p) * jnp.where(inside, safe_div(root, jnp.abs(r)), jnp.where(beyond, 1.0, 0.0))
+
+
+def _arc_inv(p, w, lo, hi):
+    s, e = p[0], p[1]
+    r = e - s
+    sign = jnp.where(s < e, -1.0, 1.0)
+    return e + sign * jnp.sqrt(r * r - (_w(p, w) * r) ** 2)
+
+
+def _binary(p, x, cmp=TOL):  # pyfuzzylite 8 Binary: 1 from start towards direction
+    s, d = p[0], p[1]
+    on = ((d > s) & cmp.ge(x, s)) | ((d < s) & cmp.le(x, s))
+    return _h(p) * jnp.where(on, 1.0, 0.0)
+
+
+def _semi_ellipse(p, x, cmp=TOL, clamp=True):  # pyfuzzylite 8 SemiEllipse, [start, end]
+    s, e = jnp.minimum(p[0], p[1]), jnp.maximum(p[0], p[1])
+    r = (e - s) / 2.0
+    inside = cmp.ge(x, s) & cmp.le(x, e)
+    root = _root(r * r - (x - (s + r)) ** 2, inside, clamp)
+    return _h(p) * jnp.where(inside, _div(root, r), 0.0)
 
 
 def _ramp_inv(p, w, lo, hi):
@@ -104,10 +164,10 @@ def _gaussian(p, x):
     return _h(p) * jnp.exp(_div(-((x - m) ** 2), 2.0 * s * s))
 
 
-def _gaussian_product(p, x):
+def _gaussian_product(p, x, cmp=TOL):
     ma, sa, mb, sb = p[0], p[1], p[2], p[3]
-    a = jnp.where(is_lt(x, ma), jnp.exp(_div(-((x - ma) ** 2), 2.0 * sa * sa)), 1.0)
-    b = jnp.where(is_gt(x, mb), jnp.exp(_div(-((x - mb) ** 2), 2.0 * sb * sb)), 1.0)
+    a = jnp.where(cmp.lt(x, ma), jnp.exp(_div(-((x - ma) ** 2), 2.0 * sa * sa)), 1.0)
+    b = jnp.where(cmp.gt(x, mb), jnp.exp(_div(-((x - mb) ** 2), 2.0 * sb * sb)), 1.0)
     return _h(p) * a * b
 
 
@@ -148,50 +208,50 @@ def _sigmoid_product(p, x):
     return _h(p) * _sig(x, p[0], p[1]) * _sig(x, p[3], p[2])
 
 
-def _sshape_raw(s, e, x):
+def _sshape_raw(s, e, x, cmp=TOL):
     d = e - s
     lo = 2.0 * safe_div(x - s, d) ** 2
     hi = 1.0 - 2.0 * safe_div(x - e, d) ** 2
-    mu = jnp.where(is_lt(x, e), hi, 1.0)
-    mu = jnp.where(is_le(x, 0.5 * (s + e)), lo, mu)
-    return jnp.where(is_le(x, s), 0.0, mu)
+    mu = jnp.where(cmp.lt(x, e), hi, 1.0)
+    mu = jnp.where(cmp.le(x, 0.5 * (s + e)), lo, mu)
+    return jnp.where(cmp.le(x, s), 0.0, mu)
 
 
-def _zshape_raw(s, e, x):
+def _zshape_raw(s, e, x, cmp=TOL):
     d = e - s
     hi = 1.0 - 2.0 * safe_div(x - s, d) ** 2
     lo = 2.0 * safe_div(x - e, d) ** 2
-    mu = jnp.where(is_lt(x, e), lo, 0.0)
-    mu = jnp.where(is_le(x, 0.5 * (s + e)), hi, mu)
-    return jnp.where(is_le(x, s), 1.0, mu)
+    mu = jnp.where(cmp.lt(x, e), lo, 0.0)
+    mu = jnp.where(cmp.le(x, 0.5 * (s + e)), hi, mu)
+    return jnp.where(cmp.le(x, s), 1.0, mu)
 
 
-def _sshape(p, x):
-    return _h(p) * _sshape_raw(p[0], p[1], x)
+def _sshape(p, x, cmp=TOL):
+    return _h(p) * _sshape_raw(p[0], p[1], x, cmp)
 
 
-def _zshape(p, x):
-    return _h(p) * _zshape_raw(p[0], p[1], x)
+def _zshape(p, x, cmp=TOL):
+    return _h(p) * _zshape_raw(p[0], p[1], x, cmp)
 
 
 def _sqrt0(v):
     return jnp.sqrt(jnp.maximum(v, 0.0))
 
 
-def _sshape_inv(p, w, lo, hi):
+def _sshape_inv(p, w, lo, hi, root=_sqrt0):
     s, e, w = p[0], p[1], _w(p, w)
     d = e - s
-    return jnp.where(w <= 0.5, s + d * _sqrt0(w / 2.0), e - d * _sqrt0((1.0 - w) / 2.0))
+    return jnp.where(w <= 0.5, s + d * root(w / 2.0), e - d * root((1.0 - w) / 2.0))
 
 
-def _zshape_inv(p, w, lo, hi):
+def _zshape_inv(p, w, lo, hi, root=_sqrt0):
     s, e, w = p[0], p[1], _w(p, w)
     d = e - s
-    return jnp.where(w <= 0.5, e - d * _sqrt0(w / 2.0), s + d * _sqrt0((1.0 - w) / 2.0))
+    return jnp.where(w <= 0.5, e - d * root(w / 2.0), s + d * root((1.0 - w) / 2.0))
 
 
-def _pishape(p, x):
-    return _h(p) * _sshape_raw(p[0], p[1], x) * _zshape_raw(p[2], p[3], x)
+def _pishape(p, x, cmp=TOL):
+    return _h(p) * _sshape_raw(p[0], p[1], x, cmp) * _zshape_raw(p[2], p[3], x, cmp)
 
 
 def _spike(p, x):
@@ -199,28 +259,26 @@ def _spike(p, x):
     return _h(p) * jnp.exp(-jnp.abs(_div(10.0, w) * (x - c)))
 
 
-def _cosine(p, x):
+def _cosine(p, x, cmp=TOL):
     c, w = p[0], p[1]
-    out = is_lt(x, c - 0.5 * w) | is_gt(x, c + 0.5 * w)
+    out = cmp.lt(x, c - 0.5 * w) | cmp.gt(x, c + 0.5 * w)
     mu = 0.5 * (1.0 + jnp.cos(safe_div(2.0, w) * jnp.pi * (x - c)))
     return _h(p) * jnp.where(out, 0.0, mu)
 
 
-def _concave(p, x):
+def _concave(p, x, cmp=TOL):
     i, e = p[0], p[1]
-    inc = jnp.where(is_lt(x, e), safe_div(e - i, 2.0 * e - i - x), 1.0)
-    dec = jnp.where(is_gt(x, e), safe_div(i - e, i - 2.0 * e + x), 1.0)
-    return _h(p) * jnp.where(is_le(i, e), inc, dec)
+    inc = jnp.where(cmp.lt(x, e), safe_div(e - i, 2.0 * e - i - x), 1.0)
+    dec = jnp.where(cmp.gt(x, e), safe_div(i - e, i - 2.0 * e + x), 1.0)
+    return _h(p) * jnp.where(cmp.le(i, e), inc, dec)
 
 
 def _concave_inv(p, w, lo, hi):
     i, e, w = p[0], p[1], _w(p, w)
-    inc = 2.0 * e - i - (e - i) / w
-    dec = (i - e) / w + 2.0 * e - i
-    return jnp.where(is_le(i, e), inc, dec)
+    return (i - e) / w + 2.0 * e - i  # both branches of fuzzylite's inverse
 
 
-def _discrete(p, x):
+def _discrete(p, x, cmp=TOL):
     # p = [x0, y0, x1, y1, ..., height]; points sorted by x at load time
     xy = p[:-1]
     xs, ys = xy[0::2], xy[1::2]
@@ -233,49 +291,92 @@ def _discrete(p, x):
     x0, x1, y0, y1 = xs[k], xs[k + 1], ys[k], ys[k + 1]
     mu = y0 + safe_div((xa - x0) * (y1 - y0), x1 - x0)
     # exact hits (within tolerance) of a vertex return that vertex's y
-    hit = is_eq(xa[..., None], xs.reshape((1,) * xa.ndim + xs.shape))
+    hit = cmp.eq(xa[..., None], xs.reshape((1,) * xa.ndim + xs.shape))
     first_hit = jnp.argmax(hit, axis=-1)
     mu = jnp.where(hit.any(axis=-1), ys[first_hit], mu)
-    mu = jnp.where(is_le(xa, xs[0]), ys[0], mu)
-    mu = jnp.where(is_ge(xa, xs[-1]), ys[-1], mu)
+    mu = jnp.where(cmp.le(xa, xs[0]), ys[0], mu)
+    mu = jnp.where(cmp.ge(xa, xs[-1]), ys[-1], mu)
     return _h(p) * mu
+
+
+def _discrete8(p, x):  # pyfuzzylite 8: numpy.interp of the points (sorted at load)
+    xy = p[:-1]
+    xa = jnp.asarray(x)
+    return _h(p) * jnp.interp(xa, xy[0::2], xy[1::2])
 
 
 def _constant(p, x):
     return jnp.broadcast_to(p[0], jnp.shape(x))
 
 
+def _exact(fn, **kw):
+    """``fn`` with pyfuzzylite 8's exact comparisons."""
+    return functools.partial(fn, cmp=EXACT, **kw)
+
+
+def _no_clamp(inv):
+    """A Tsukamoto inverse without the clamp: NaN outside [0, height] (pyfuzzylite 8)."""
+    return functools.partial(inv, root=jnp.sqrt)
+
+
 KINDS: dict[str, TermKind] = {
     k.name: k
     for k in [
         TermKind("Triangle", ("vertexA", "vertexB", "vertexC"), _triangle,
-                 piecewise_linear=True, order=((0, 1), (1, 2))),
+                 piecewise_linear=True, order=((0, 1), (1, 2)), membership8=_exact(_triangle)),
         TermKind("Trapezoid", ("vertexA", "vertexB", "vertexC", "vertexD"), _trapezoid,
-                 piecewise_linear=True, order=((0, 1), (1, 2), (2, 3))),
+                 piecewise_linear=True, order=((0, 1), (1, 2), (2, 3)),
+                 membership8=_exact(_trapezoid)),
         TermKind("Rectangle", ("start", "end"), _rectangle, piecewise_linear=True,
-                 order=((0, 1),)),
-        TermKind("Ramp", ("start", "end"), _ramp, tsukamoto=_ramp_inv, piecewise_linear=True),
+                 order=((0, 1),), membership8=_rectangle8),
+        TermKind("Ramp", ("start", "end"), _ramp, tsukamoto=_ramp_inv, piecewise_linear=True,
+                 membership8=_ramp8),
         TermKind("Gaussian", ("mean", "standardDeviation"), _gaussian),
         TermKind("GaussianProduct", ("meanA", "standardDeviationA", "meanB",
-                                     "standardDeviationB"), _gaussian_product),
+                                     "standardDeviationB"), _gaussian_product,
+                 membership8=_exact(_gaussian_product)),
         TermKind("Bell", ("center", "width", "slope"), _bell),
         TermKind("Sigmoid", ("inflection", "slope"), _sigmoid, tsukamoto=_sigmoid_inv),
         TermKind("SigmoidDifference", ("left", "rising", "falling", "right"),
                  _sigmoid_difference),
         TermKind("SigmoidProduct", ("left", "rising", "falling", "right"), _sigmoid_product),
-        TermKind("SShape", ("start", "end"), _sshape, tsukamoto=_sshape_inv),
-        TermKind("ZShape", ("start", "end"), _zshape, tsukamoto=_zshape_inv),
-        TermKind("PiShape", ("bottomLeft", "topLeft", "topRight", "bottomRight"), _pishape),
+        TermKind("SShape", ("start", "end"), _sshape, tsukamoto=_sshape_inv,
+                 membership8=_exact(_sshape), tsukamoto8=_no_clamp(_sshape_inv)),
+        TermKind("ZShape", ("start", "end"), _zshape, tsukamoto=_zshape_inv,
+                 membership8=_exact(_zshape), tsukamoto8=_no_clamp(_zshape_inv)),
+        TermKind("PiShape", ("bottomLeft", "topLeft", "topRight", "bottomRight"), _pishape,
+                 membership8=_exact(_pishape)),
         TermKind("Spike", ("center", "width"), _spike),
-        TermKind("Cosine", ("center", "width"), _cosine),
-        TermKind("Concave", ("inflection", "end"), _concave, tsukamoto=_concave_inv),
-        TermKind("Discrete", None, _discrete, piecewise_linear=True),
+        TermKind("Cosine", ("center", "width"), _cosine, membership8=_exact(_cosine)),
+        TermKind("Concave", ("inflection", "end"), _concave, tsukamoto=_concave_inv,
+                 membership8=_exact(_concave)),
+        TermKind("Arc", ("start", "end"), _arc, tsukamoto=_arc_inv, membership8=_exact(_arc, clamp=False)),
+        TermKind("Binary", ("start", "direction"), _binary, membership8=_exact(_binary)),
+        TermKind("SemiEllipse", ("start", "end"), _semi_ellipse,
+                 membership8=_exact(_semi_ellipse, clamp=False)),
+        TermKind("Discrete", None, _discrete, piecewise_linear=True, membership8=_discrete8),
         TermKind("Constant", ("value",), _constant, has_height=False),
         TermKind("Linear", None, None, has_height=False),
         TermKind("Function", (), None, has_height=False),
     ]
 }
 """Every supported term kind by fuzzylite class name."""
+
+
+TSUKAMOTO_KINDS = tuple(k for k, v in KINDS.items() if v.tsukamoto is not None)
+"""The monotonic kinds: those a Tsukamoto output may use."""
+
+
+def membership_fn(kind_name: str, semantics: str = "fuzzylite6") -> Callable | None:
+    """``(p, x) -> mu`` of kind ``kind_name`` under ``semantics``."""
+    k = KINDS[kind_name]
+    return k.membership8 if semantics == "fuzzylite8" and k.membership8 else k.membership
+
+
+def tsukamoto_fn(kind_name: str, semantics: str = "fuzzylite6") -> Callable | None:
+    """The Tsukamoto inverse ``(p, w, lo, hi) -> z`` of a kind, None if not monotonic."""
+    k = KINDS[kind_name]
+    return k.tsukamoto8 if semantics == "fuzzylite8" and k.tsukamoto8 else k.tsukamoto
 
 
 def kind(name: str) -> TermKind:
@@ -322,8 +423,9 @@ def check_params(kind_name: str, term_name: str, values) -> np.ndarray:
     return np.asarray(v, dtype=np.float64)
 
 
-def membership(kind_name: str, p, x):
-    """Membership of ``x`` in a term of kind ``kind_name`` with parameter vector ``p``.
+def membership(kind_name: str, p, x, semantics: str = "fuzzylite6"):
+    """Membership of ``x`` in a term of kind ``kind_name`` with parameter vector ``p``,
+    under ``semantics`` (``"fuzzylite6"`` or ``"fuzzylite8"``).
 
     NaN ``x`` gives NaN, as in fuzzylite.
 
@@ -335,8 +437,10 @@ def membership(kind_name: str, p, x):
     k = kind(kind_name)
     if k.membership is None:
         raise ValueError(f"{kind_name} terms need the engine's inputs; use the engine")
+    from ._structure import check_semantics
+
     x = jnp.asarray(x)
-    mu = k.membership(jnp.asarray(p), x)
+    mu = membership_fn(k.name, check_semantics(semantics))(jnp.asarray(p), x)
     return mu if k.name == "Constant" else jnp.where(jnp.isnan(x), jnp.nan, mu)
 
 
@@ -359,8 +463,12 @@ def center(kind_name: str, p):
         return p[0]
     if n == "GaussianProduct":
         return 0.5 * (p[0] + p[2])
-    if n in ("Ramp", "SShape", "ZShape", "Concave"):
+    if n in ("Ramp", "SShape", "ZShape", "Concave", "Arc"):
         return p[1]
+    if n == "SemiEllipse":
+        return 0.5 * (p[0] + p[1])
+    if n == "Binary":
+        return p[0]
     if n == "Discrete":
         xs, ys = p[:-1][0::2], p[:-1][1::2]
         top = ys >= ys.max()

@@ -234,7 +234,7 @@ def test_term_out_of_order_names_the_term():
     ("Triangle 0.000 0.250 0.500", "Triangel 0.000 0.250 0.500", "Triangel",
      "unknown term kind"),
     ("Triangle 0.000 0.250 0.500", "Triangle 0.000 0.250", "low", "expects 3 or 4"),
-    ("activation: General", "activation: Highest", "Highest", "activation method"),
+    ("activation: General", "activation: Fastest", "Fastest", "activation method"),
     ("InputVariable: z", "InputVariable: x", "x", "duplicate variable name"),
     ("OutputVariable: y", "OutputVariable: x", "x", "both an input and an output"),
 ])

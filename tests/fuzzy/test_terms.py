@@ -283,7 +283,9 @@ def _p(kind, values):
 
 def test_cases_cover_every_kind_with_a_membership_function():
     with_mf = {k for k, v in fuzzy.KINDS.items() if v.membership is not None}
-    assert set(CASES) == with_mf
+    # kinds fuzzylite 6 does not have: tests/fuzzy/test_semantics.py checks them against
+    # pyfuzzylite 8 in both semantics
+    assert set(CASES) == with_mf - {"Arc", "Binary", "SemiEllipse"}
     # Linear and Function need the engine's inputs
     assert {k for k, v in fuzzy.KINDS.items() if v.membership is None} == {"Linear",
                                                                               "Function"}
@@ -552,7 +554,7 @@ def _inv(kind, p, w):
 
 def test_tsukamoto_kinds():
     assert {k for k, v in fuzzy.KINDS.items() if v.tsukamoto is not None} == {
-        "Ramp", "Sigmoid", "SShape", "ZShape", "Concave"}
+        "Ramp", "Sigmoid", "SShape", "ZShape", "Concave", "Arc"}
 
 
 @pytest.mark.parametrize("kind,values", MONOTONIC)
