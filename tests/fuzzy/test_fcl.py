@@ -492,18 +492,47 @@ def test_foreign_files_are_refused_without_quoting_them(tmp_path):
         fuzzy.load_fcl(b"FUNCTION_BLOCK")
 
 
-def _replace_block(eng, **changes):
-    S = eng.structure
-    return eng.replace(structure=dataclasses.replace(
-        S, blocks=(dataclasses.replace(S.blocks[0], **changes),) + S.blocks[1:]))
+NEWER = """Engine: newer
+hedge: twice HedgeFunction min(1, 2*x)
+InputVariable: x
+  range: 0 1
+  term: a Arc 0 1
+  term: b Binary 0.5 inf
+  term: c SemiEllipse 0.2 0.8 0.9
+OutputVariable: y
+  range: 0 1
+  aggregation: Maximum
+  defuzzifier: Centroid 100
+  term: lo Arc 1 0
+  term: hi Binary 0.5 -inf
+RuleBlock: r
+  conjunction: TNormFunction a*b
+  disjunction: Maximum
+  implication: Minimum
+  activation: First 2 0.1
+  rule: if x is a and x is twice b then y is lo
+  rule: if x is c or x is b then y is hi
+"""
+
+
+def test_fuzzylite8_additions():
+    """pyfuzzylite 8's terms round-trip; its formula norms and hedges and its activation
+    methods have no FCL spelling (fuzzylite's FCL knows General only): refused, each named."""
+    with pytest.raises(ValueError) as info:
+        fuzzy.write_fcl(fuzzy.load_fll(NEWER))
+    for what in ("formula hedge 'twice'", "hedge 'twice' in rule 1",
+                 "AND operator 'TNormFunction a*b'", "activation 'First'"):
+        assert what in str(info.value)
+    plain = fuzzy.load_fll(NEWER.replace("hedge: twice HedgeFunction min(1, 2*x)\n", "")
+                           .replace("twice", "very").replace("TNormFunction a*b", "Minimum")
+                           .replace("First 2 0.1", "General"), semantics="fuzzylite8")
+    text = fuzzy.write_fcl(plain)
+    assert "TERM b := Binary 0.5 inf;" in text
+    _same_engine(fuzzy.load_fcl(text, semantics="fuzzylite8"), plain)
 
 
 def test_writer_refuses_what_fcl_cannot_hold(tmp_path):
     eng = fuzzy.load_fcl(SINGLETONS)
-    with pytest.raises(ValueError, match="activation 'First'"):
-        fuzzy.write_fcl(_replace_block(eng, activation="First"))
-    with pytest.raises(ValueError, match="AND operator 'TNormFunction a"):
-        fuzzy.write_fcl(_replace_block(eng, conjunction="TNormFunction a * b"))
     S = eng.structure
     tsu = dataclasses.replace(S.outputs[0], weighted_type="Tsukamoto")
     with pytest.raises(ValueError, match="WeightedAverage Tsukamoto of output 'y'"):
