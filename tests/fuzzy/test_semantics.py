@@ -438,3 +438,31 @@ def test_onnx_export_refuses_what_it_cannot_compute():
         with pytest.raises(ValueError, match=match):
             _fuzzy_onnx.engine_graph(eng)
     _fuzzy_onnx.engine_graph(fuzzy.load_fll(SMALL))  # the plain engine still exports
+
+
+def test_large_engine_forms_vs_pyfuzzylite():
+    # more than UNROLL_MAX terms and activations per output: the packed-term, segment and
+    # scanned forms of the engine, under fuzzylite8
+    fl = _pyfl()
+    rng = np.random.default_rng(1)
+    c = np.linspace(0.0, 1.0, 40)
+    lines = ["Engine: big", "InputVariable: x", "  range: 0 1"]
+    lines += [f"  term: i{k} Triangle {v - 0.05:.6f} {v:.6f} {v + 0.05:.6f}" for k, v in enumerate(c)]
+    outs = [("WeightedAverage", "none", lambda k: f"Constant {rng.uniform():.6f}"),
+            ("WeightedAverage Tsukamoto", "AlgebraicSum",
+             lambda k: f"Ramp {rng.uniform(0, 0.4):.6f} {rng.uniform(0.6, 1):.6f}"),
+            ("Centroid 200", "Maximum", lambda k: f"Triangle {k / 36:.6f} {(k + 0.5) / 36:.6f} "
+                                                  f"{(k + 1) / 36:.6f}")]
+    for j, (defuzz, agg, term) in enumerate(outs):
+        lines += [f"OutputVariable: y{j}", "  range: 0 1", f"  aggregation: {agg}",
+                  f"  defuzzifier: {defuzz}", "  default: nan"]
+        lines += [f"  term: o{k} {term(k)}" for k in range(36)]
+    for j in range(len(outs)):
+        lines += [f"RuleBlock: r{j}", "  conjunction: Minimum", "  implication: Minimum",
+                  "  activation: General"]
+        lines += [f"  rule: if x is i{r % 40} then y{j} is o{rng.integers(36)} with "
+                  f"{rng.uniform(0.3, 1):.4f}" for r in range(80)]
+    text = "\n".join(lines) + "\n"
+    xs = np.linspace(0.0, 1.0, 57)[:, None]
+    ref = _pyfl_eval(fl.FllImporter().from_string(text), xs)
+    _same(fuzzy.evaluate(fuzzy.load_fll(text, semantics="fuzzylite8"), xs), ref, 1e-12)
