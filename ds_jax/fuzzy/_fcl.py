@@ -657,23 +657,21 @@ def format_fcl(structure: Structure, params, fuzzylite_compatible: bool = False)
                 body = " ".join([t.kind, *map(_fll._fmt, arr)])
             lines.append(f"  TERM {t.name} := {body};")
 
-    for v, vp in zip(S.inputs, P.inputs):
-        lines.append(f"FUZZIFY {v.name}")
-        lines += _comment(v.description)
+    def opening(keyword, v, vp):
+        lines.extend([f"{keyword} {v.name}", *_comment(v.description)])
         if not v.enabled:
             lines.append("  ENABLED : FALSE;")
         lines.append(f"  RANGE := ({_fll._fmt(vp.range[0])} .. {_fll._fmt(vp.range[1])});")
+
+    for v, vp in zip(S.inputs, P.inputs):
+        opening("FUZZIFY", v, vp)
         if v.lock_range:
             lines.append("  LOCK : RANGE;")
             extensions.append(f"LOCK : RANGE of input {v.name!r}")
         terms(v, vp)
         lines += ["END_FUZZIFY", ""]
     for v, vp in zip(S.outputs, P.outputs):
-        lines.append(f"DEFUZZIFY {v.name}")
-        lines += _comment(v.description)
-        if not v.enabled:
-            lines.append("  ENABLED : FALSE;")
-        lines.append(f"  RANGE := ({_fll._fmt(vp.range[0])} .. {_fll._fmt(vp.range[1])});")
+        opening("DEFUZZIFY", v, vp)
         terms(v, vp)
         d = v.defuzzifier
         if d is not None:
