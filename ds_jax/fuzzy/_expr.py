@@ -17,6 +17,8 @@ Grammar (fuzzylite 6 ``Function``), precedence from low to high::
     ^               (power, right associative; binds tighter than unary minus)
     ~               (unary negation, fuzzylite's first-order operator: tightest)
 
+``**`` is read as ``^`` (pyfuzzylite 8 spells power both ways).
+
 so ``-2^2 == -4``, ``~2^2 == 4``, ``2^3^2 == 512`` and ``2^-1 == 0.5``.  Function calls
 use parentheses and commas; ``pi``, ``e``, ``inf`` and ``nan`` are constants (fuzzylite
 reads the last two as numbers); any other name is a variable.
@@ -198,6 +200,9 @@ def _tokenize(text: str) -> list[tuple[str, Any, str]]:
             assert match is not None
             tokens.append((_NAME, match.group(), match.group()))
             i = match.end()
+        elif c == "*" and text.startswith("**", i):  # pyfuzzylite 8's power, as '^'
+            tokens.append((_SYM, "^", "**"))
+            i += 2
         elif c in _SYMBOLS:
             tokens.append((_SYM, c, c))
             i += 1

@@ -401,7 +401,7 @@ def test_formula_errors_name_line_and_token(text, match):
 # ------------------------------------------------------------------ Function constants
 
 @pytest.mark.parametrize("formula", ["~x^2", "x+inf", "~(x-1)*2", "2^~x", "nan*x+1", "~x*~x",
-                                     "max(x,inf)-inf", "x*~inf"])
+                                     "max(x,inf)-inf", "x*~inf", "x**2*3", "2**~x"])
 def test_function_constants_and_tilde_vs_pyfuzzylite(formula):
     fl = _pyfl()
     want = float(fl.Function.create("f", formula).evaluate({"x": 1.5}))
