@@ -741,37 +741,43 @@ def _sweep_batched(jax, jnp, np_, eng, stacked, xj, n_sets, n_in, dtype_name, re
     if not hasattr(fuzzy, "make_batched_inference"):
         return
     g = fuzzy.make_batched_inference(eng)
-    sweep_fn = jax.jit(jax.vmap(g, in_axes=(0, None)))
+    fns = {"vmap(make_batched_inference)": jax.jit(jax.vmap(g, in_axes=(0, None)))}
+    if hasattr(fuzzy, "make_sweep"):
+        fns["make_sweep"] = fuzzy.make_sweep(eng)
     params0 = jax.tree.map(lambda a: a[0], stacked)
     x_all = jnp.tile(xj, (n_sets, 1))
-    holder = {}
-
-    def call_sweep(_i):
-        holder["y"] = sweep_fn(stacked, xj).block_until_ready()
+    n = n_sets * n_in
+    ref = np_.asarray(y_ref, dtype=np_.float64)
+    check = result["checks"].setdefault("sweep_batched", {})
 
     def call_batch(_i):
         g(params0, x_all).block_until_ready()
 
-    t_sweep = time_repeated(call_sweep, repeats)
     t_batch = time_repeated(call_batch, repeats)
-    y = np_.asarray(holder["y"], dtype=np_.float64)
-    ref = np_.asarray(y_ref, dtype=np_.float64).reshape(y.shape)
-    result["checks"]["sweep_batched"] = {
-        "max_abs_vs_vmap_vmap": float(np_.nanmax(np_.abs(y - ref))),
-        "rate_ratio_vs_batch": None}
-    n = n_sets * n_in
-    row_s = make_row(BENCH_ID, "ds_jax", f"param sweep {n_sets} sets x {n_in} in, "
-                     "vmap(make_batched_inference)", dtype_name, n, t_sweep,
-                     "batch-minor inside, sets vmapped")
     row_b = make_row(BENCH_ID, "ds_jax", f"batch path, {n} rows (sweep's peer)", dtype_name, n,
                      t_batch, "make_batched_inference, one parameter set")
-    try:
-        ratio = row_s["throughput"] / row_b["throughput"]
-        result["checks"]["sweep_batched"]["rate_ratio_vs_batch"] = ratio
-        row_s["note"] += f"; {100 * ratio:.0f} % of the batch path's rate (target >= 50 %)"
-    except (KeyError, TypeError, ZeroDivisionError):
-        pass
-    result["rows"] += [row_s, row_b]
+    rows = []
+    for label, fn in fns.items():
+        holder = {}
+
+        def call_sweep(_i, fn=fn, holder=holder):
+            holder["y"] = fn(stacked, xj).block_until_ready()
+
+        row = make_row(BENCH_ID, "ds_jax", f"param sweep {n_sets} sets x {n_in} in, {label}",
+                       dtype_name, n, time_repeated(call_sweep, repeats),
+                       "batch-minor inside" + (", sets vmapped" if "vmap" in label else
+                                               ", groups of sets vmapped, lax.map over groups"))
+        y = np_.asarray(holder["y"], dtype=np_.float64)
+        check[label] = {"max_abs_vs_vmap_vmap": float(np_.nanmax(np_.abs(
+            y - ref.reshape(y.shape))))}
+        try:
+            ratio = row["throughput"] / row_b["throughput"]
+            check[label]["rate_ratio_vs_batch"] = ratio
+            row["note"] += f"; {100 * ratio:.0f} % of the batch path's rate (target >= 50 %)"
+        except (KeyError, TypeError, ZeroDivisionError):
+            pass
+        rows.append(row)
+    result["rows"] += rows + [row_b]
 
 
 # ============================================================================================
@@ -1285,19 +1291,21 @@ def sweep_report(args) -> int:
     table = [[r["mode"], r["dtype"], fmt_count(r["n"]), fmt_seconds(r["median_s"]),
               fmt_rate(r["throughput"]), r["note"]] for r in w["rows"]]
     print(plain_table(headers, table))
-    check = w.get("checks", {}).get("sweep_batched", {})
+    checks = w.get("checks", {}).get("sweep_batched", {})
+    check = checks.get("make_sweep") or checks.get("vmap(make_batched_inference)") or {}
     print(f"checks: {json.dumps(w.get('checks', {}))}")
     if not args.no_write:
         meta = w.get("meta", {})
-        cmd = "python benchmarks/fuzzy_bench.py --sweep-only" + (" --gpu" if args.gpu else "")
+        cmd = ("python benchmarks/fuzzy_bench.py --sweep-only" + (" --gpu" if args.gpu else "")
+               + (f" --sweep-size {args.sweep_size}" if args.sweep_size != "1000x1000" else ""))
         ratio = check.get("rate_ratio_vs_batch")
         body = (f"## Parameter sweeps at batch speed (issue 22)\n\n{utc_now()}, "
                 f"{args.device_tag or machine_summary()}; devices {meta.get('devices')}; "
                 f"load average at the start {load_start[0]:.2f}. Command: `{cmd}`. "
                 f"FIS {_rel(path)}, {n_sets} parameter sets (x(1+{SWEEP_EPS}U)) x {n_in} "
-                "inputs. Target: the vmapped make_batched_inference at >= 50 % of the batch "
-                "path's rate on the same number of rows (CPU), >= 3e8/s (H100)."
-                + (f" Measured: {100 * ratio:.0f} %." if ratio else "")
+                "inputs. Target: a sweep at >= 50 % of the batch path's rate on the same "
+                "number of rows (CPU), >= 3e8/s (H100)."
+                + (f" Measured (fuzzy.make_sweep): {100 * ratio:.0f} %." if ratio else "")
                 + f" Max |difference| to vmap(vmap(f)): "
                   f"{check.get('max_abs_vs_vmap_vmap')}.\n\n"
                 + markdown_table(headers, table) + "\n")

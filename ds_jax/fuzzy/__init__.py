@@ -22,6 +22,7 @@ from ._api import (
     make_batched_inference,
     make_inference,
     make_step,
+    make_sweep,
     read_fld,
     write_fll,
 )
@@ -94,6 +95,7 @@ __all__ = [
     "make_inference",
     "make_loss",
     "make_step",
+    "make_sweep",
     "membership",
     "param_space",
     "parse_expression",

@@ -447,7 +447,8 @@ def make_batched_inference(engine: Engine, centroid: str = "grid", chunk: int | 
     (N, small) arrays: several times faster on CPU. Engines with an output defuzzified
     by ``ExactCentroid``, ``Bisector`` or a maximum (their per-sample sorts and loops over
     the grid gain nothing) are vmapped. ``params`` is one parameter set (vmap ``g`` over a batched
-    params pytree to sweep). Pure, jittable and differentiable like ``make_inference``.
+    params pytree to sweep, or use :func:`make_sweep`, which keeps the batch path's step
+    size). Pure, jittable and differentiable like ``make_inference``.
 
     Args:
         engine: from :func:`load_fll`.
@@ -467,6 +468,91 @@ def make_batched_inference(engine: Engine, centroid: str = "grid", chunk: int | 
         raise ValueError(f"chunk must be a non-negative int (0: no chunking) or None, "
                          f"got {chunk!r}")
     return _batch_fn(_with_method(engine, centroid), int(chunk), _spec(engine.params))
+
+
+def _sweep_rows(structure: Structure, chunk: int, spec=None):
+    """Unjitted ``s(stacked, xs (N, n_inputs)) -> (n_sets, N, n_outputs)``: groups of
+    ``k = chunk // N`` parameter sets (at least 1) vmapped over the batch-minor function,
+    a ``lax.map`` over the groups, so each step holds (k, ..., N) intermediates, about
+    ``chunk`` columns as the batch path's chunks do."""
+    inner = _rows(structure, chunk, spec)
+
+    def s(stacked, xs):
+        leaves = jax.tree_util.tree_leaves(stacked)
+        if not leaves or any(jnp.ndim(a) == 0 for a in leaves):
+            raise ValueError("stacked params must have a leading axis of parameter sets on "
+                             "every leaf (e.g. jax.vmap(space.to_params)(thetas))")
+        sizes = {int(jnp.shape(a)[0]) for a in leaves}
+        if len(sizes) != 1:
+            raise ValueError(f"every leaf of the stacked params needs the same number of "
+                             f"parameter sets (leading axis), got sizes {sorted(sizes)}")
+        (n_sets,) = sizes
+        xs = jnp.asarray(xs)
+        n = max(int(xs.shape[0]) if xs.ndim else 1, 1)
+        k = max(1, min(n_sets, chunk // n)) if chunk else n_sets
+        groups = -(-n_sets // k)
+        pad = groups * k - n_sets
+
+        def regroup(a):
+            a = jnp.asarray(a)
+            if pad:  # copies of the last set; their outputs are dropped
+                a = jnp.concatenate([a, jnp.broadcast_to(a[-1:], (pad,) + a.shape[1:])])
+            return a.reshape((groups, k) + a.shape[1:])
+
+        grouped = jax.tree.map(regroup, stacked)
+
+        def one(pg):
+            return jax.vmap(inner, in_axes=(0, None))(pg, xs)
+
+        if groups == 1:
+            ys = one(jax.tree.map(lambda a: a[0], grouped))[None]
+        else:
+            ys = jax.lax.map(one, grouped)
+        return ys.reshape((groups * k,) + ys.shape[2:])[:n_sets]
+
+    return s
+
+
+@functools.lru_cache(maxsize=256)
+def _sweep_fn(structure: Structure, chunk: int, spec=None):
+    if _engine.large(structure):  # params are packed per set: vmap the packing function
+        return jax.jit(jax.vmap(_batch_fn(structure, chunk, spec), in_axes=(0, None)))
+    return jax.jit(_sweep_rows(structure, chunk, spec))
+
+
+SWEEP_CHUNK = 32768  # columns (sets x inputs) per step of make_sweep on CPU
+
+
+def make_sweep(engine: Engine, centroid: str = "grid", chunk: int | None = None):
+    """The jitted parameter sweep ``s(stacked_params, xs) -> ys`` of a fresh engine.
+
+    ``stacked_params``: the engine's params pytree with a leading axis of ``n_sets``
+    parameter sets on every leaf (``jax.vmap(fuzzy.param_space(eng).to_params)(thetas)``,
+    or ``jax.tree.map`` of a stack); ``xs``: (N, n_inputs); ``ys``: (n_sets, N, n_outputs),
+    the values of ``jax.vmap(make_batched_inference(engine), in_axes=(0, None))``. On CPU
+    the sets are taken in groups of ``chunk // N`` (a ``lax.map`` over groups, each
+    vmapped), so every step's intermediates are about ``chunk`` columns wide with the
+    inputs as the minor axis, as in the batch path, instead of (n_sets, ..., N) at once.
+    Pure, jittable and differentiable.
+
+    Args:
+        engine: from :func:`load_fll`.
+        centroid: ``"grid"`` or ``"levels"``, as in :func:`make_inference`.
+        chunk: columns per step; None: ``SWEEP_CHUNK`` on CPU (measured on bench80, 1,000
+            sets x 1,000 inputs: 2,048 columns 0.9x the batch path's rate, 32,768 1.2x),
+            everything at once elsewhere.
+
+    Example:
+        >>> s = make_sweep(eng)                                         # doctest: +SKIP
+        >>> ys = s(stacked, xs)            # (n_sets, N, n_outputs)      # doctest: +SKIP
+    """
+    _check_engine(engine)
+    if chunk is None:
+        chunk = SWEEP_CHUNK if jax.default_backend() == "cpu" else 0
+    if isinstance(chunk, bool) or not isinstance(chunk, int | np.integer) or chunk < 0:
+        raise ValueError(f"chunk must be a non-negative int (0: no chunking) or None, "
+                         f"got {chunk!r}")
+    return _sweep_fn(_with_method(engine, centroid), int(chunk), _spec(engine.params))
 
 
 @functools.lru_cache(maxsize=256)

@@ -92,9 +92,16 @@ def test_sweep_vmaps_the_batch_minor_function(dimmer):
     stacked = jax.vmap(space.to_params)(jnp.asarray(thetas))
     xs = np.linspace(0.05, 0.95, 7)[:, None]
     ys = np.asarray(jax.jit(jax.vmap(g, in_axes=(0, None)))(stacked, xs))
+    # make_sweep: groups of chunk // N = 2 sets (the last group padded), and one group
+    grouped = np.asarray(fuzzy.make_sweep(dimmer, chunk=14)(stacked, xs))
+    whole = np.asarray(fuzzy.make_sweep(dimmer, chunk=0)(stacked, xs))
+    assert grouped.shape == whole.shape == (3, 7, 1)
     for k, th in enumerate(thetas):  # one parameter set at a time, through evaluate
         want = fuzzy.evaluate(dimmer.replace(params=space.to_params(th)), xs)
-        np.testing.assert_allclose(ys[k], want, atol=1e-12)
+        for got in (ys, grouped, whole):
+            np.testing.assert_allclose(got[k], want, atol=1e-12)
+    with pytest.raises(ValueError, match="same number"):
+        fuzzy.make_sweep(dimmer)(stacked._replace(weights=(np.ones((2, 3)),)), xs)
 
 
 def test_fpeaks_hybrid_fit_beats_matlab(tmp_path):
