@@ -435,7 +435,8 @@ def _positive_int(value, name: str, allow_none: bool = False):
     return int(value)
 
 
-def fit(engine: Engine, X, y, *, trainable=None, steps: int = 500, optimizer=None,
+def fit(engine: Engine, X, y, *, params: EngineParams | None = None, trainable=None,
+        steps: int = 500, optimizer=None,
         learning_rate: float = 0.01, batch_size: int | None = None, validation=0.15,
         patience: int | None = 100, hybrid: bool | None = None, seeds: int = 1,
         init_scale: float = 0.05, seed: int = 0, ridge: float = 1e-9, dtype=None,
@@ -450,6 +451,7 @@ def fit(engine: Engine, X, y, *, trainable=None, steps: int = 500, optimizer=Non
     Args:
         engine: the initial engine (:func:`load_fll`, :func:`genfis`), any semantics.
         X: (N, n_inputs) or a mapping name -> (N,); y: (N, n_outputs) or (N,).
+        params: the starting parameters instead of ``engine.params`` (same pytree).
         trainable: some of ``TRAINABLE``; default terms and consequents.
         steps: optimiser steps at most.
         optimizer: an ``optax.GradientTransformation``; default ``optax.adam(learning_rate)``.
@@ -476,7 +478,13 @@ def fit(engine: Engine, X, y, *, trainable=None, steps: int = 500, optimizer=Non
     """
     import optax
 
+    from ._api import _check_params, _spec
+
     _check_engine(engine)
+    if params is not None:
+        _check_params(_spec(engine.params), params, engine.name)
+        engine = engine.replace(params=jax.tree.map(lambda a: np.asarray(a, np.float64),
+                                                    params))
     dt = _float_dtype(dtype)
     steps = _positive_int(steps, "steps")
     seeds = _positive_int(seeds, "seeds")

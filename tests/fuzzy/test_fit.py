@@ -191,6 +191,8 @@ def test_fit_refuses_bad_arguments(dimmer, kwargs, match):
 
 def test_fit_refuses_bad_data(dimmer):
     X = np.linspace(0.1, 0.9, 20)[:, None]
+    with pytest.raises(ValueError, match="params"):
+        fuzzy.fit(dimmer, X, np.zeros(20), params=dimmer.params._replace(weights=()))
     with pytest.raises(ValueError, match="rows"):
         fuzzy.fit(dimmer, X, np.zeros(19))
     with pytest.raises(ValueError, match="finite"):
