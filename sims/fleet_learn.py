@@ -50,6 +50,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="comma-separated stages (default: %(default)s)")
     p.add_argument("--base", default="tuned", choices=("tuned", "design", "learned"),
                    help="starting controllers of the kinematic stage (default: %(default)s)")
+    p.add_argument("--base-dir", type=pathlib.Path, default=None, metavar="DIR",
+                   help="start the kinematic stage from a learning run's export (DIR/config.json "
+                        "and DIR/engines) instead of --base")
     p.add_argument("--leader-speed", type=float, default=None, metavar="M_S",
                    help="start the kinematic stage with the leader's vx universe scaled to "
                         "[0, M_S] m/s (the learned UNIVERSE_BOUNDS entry; default: the base's)")
@@ -191,8 +194,13 @@ def main(argv=None) -> int:
                                 seed=args.seed)
         setup = fleet.learn_setup("kinematic")
     result = None
-    base = args.base if args.leader_speed is None else _with_leader_speed(
-        fleet, study, args.base, args.leader_speed)
+    if args.base_dir is not None:
+        if args.leader_speed is not None:
+            raise SystemExit("--base-dir and --leader-speed: give one of them")
+        base = fleet.load_learned(args.base_dir)
+    else:
+        base = args.base if args.leader_speed is None else _with_leader_speed(
+            fleet, study, args.base, args.leader_speed)
     if "kinematic" in stages:
         if not _learn_stage(fleet, out / "kinematic", kin, setup, base, args.budget_s, t0,
                             args.finish_on_budget):

@@ -256,11 +256,17 @@ LEARNED_DIR = pathlib.Path(__file__).resolve().parent / "learned"
 
 
 def learned_params():
-    """``(params, cfg, fcfg)`` of the shipped ``learned`` variant: the export of the first
-    device run (kinematic SNES from ``tuned``, the mean of generation 39;
-    ``sims/runs/fleet_learn_kinematic_h200``), read from :data:`LEARNED_DIR` by
+    """``(params, cfg, fcfg)`` of the shipped ``learned`` variant, read from
+    :data:`LEARNED_DIR` by
     :func:`~ds_jax.fleet.load_learned` (float64 leaves under ``jax_enable_x64``, else
-    float32)."""
+    float32).
+
+    Since 2026-12-24 (second run): ``sims/runs/fleet_learn_v2_cpu``, kinematic SNES on the
+    2-core CPU (P = C = V = 8, 20 generations, ``FitnessWeights()``) from the first learned
+    variant with the leader's vx universe at [0, 0.55] m/s (``sims/fleet_learn.py
+    --base learned --leader-speed 0.55``), the mean of generation 15. The first learned
+    variant (``sims/runs/fleet_learn_kinematic_h200``: SNES on an H200 from ``tuned``, P = C
+    = 64, ``FITNESS_V1``) flew as slowly as ``tuned`` (docs/fleet.md)."""
     from ._learn import load_learned
 
     return load_learned(LEARNED_DIR)
@@ -398,8 +404,8 @@ def _setup_dict(setup) -> dict:
 
 #: Batch horizons [s] per variant (full, quick): the design's leader cruises at 0.68 m/s, the
 #: tuned one at 0.25 m/s (30 m courses: ~45 s and ~125 s of flight plus the detours).
-#: The learned variant (trained from ``tuned``, time to goal about the same) flies the tuned
-#: horizons.
+#: The learned variant (from ``tuned``; its leader cruises faster, about 100 s to the goal)
+#: flies the tuned horizons.
 HORIZONS = {"design": (90.0, 60.0), "tuned": (180.0, 170.0), "learned": (180.0, 170.0)}
 
 
