@@ -151,21 +151,17 @@ def _evaluate(fleet, study, out, result_dir, quick, n_courses):
 
 
 def _with_leader_speed(fleet, study, variant, speed):
-    """The variant's ``(params, cfg, fcfg)`` with the leader's vx universe at [0, speed]."""
+    """The variant's ``(params, cfg, fcfg)`` with the leader's vx universe at [0, speed]
+    (``fleet.apply_settings``' ``mf:`` scaling on top of the variant, inside the learned
+    box)."""
     import numpy as np
 
-    p, c, f = study.flight_settings(variant)
-    space = fleet.make_space(p, c)
-    j = space.labels.index("universe.leader_position.out0")
-    u = j - (space.size - len(space.universe_pos))
-    lo, hi = float(space.universe_lo[u]), float(space.universe_hi[u])
+    lo, hi = fleet.UNIVERSE_BOUNDS["leader_position.out0"]
     if not lo <= speed <= hi:
         raise SystemExit(f"--leader-speed: expected a value in [{lo:g}, {hi:g}] m/s, got {speed}")
+    p, c, f = study.flight_settings(variant)
     x0 = float(np.asarray(p.leader_position.outputs[0].range)[1])
-    th = np.zeros(space.size)
-    th[j] = (speed - x0) / (hi - lo)
-    p, c = fleet.theta_to_params(space, th)
-    return p, c, f
+    return fleet.apply_settings(p, c, f, ["mf:leader_position.out0"], [speed / x0])
 
 
 def main(argv=None) -> int:

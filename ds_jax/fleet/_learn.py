@@ -94,6 +94,7 @@ from ._config import (
     check_params,
     float_dtype,
 )
+from ._sweep import parse_mf, scale_variable
 
 # --------------------------------------------------------------------------- seeds
 
@@ -196,7 +197,7 @@ class ParamSpace(NamedTuple):
     config_fields: tuple  # (Dc,) learned field names
     config_lo: np.ndarray  # (Dc,)
     config_hi: np.ndarray  # (Dc,)
-    universe_pos: tuple = ()  # (Du,) int arrays: flat positions scaled with each universe
+    universes: tuple = ()  # (Du,) (field, "in"|"out", i) of each learned universe
     universe_edge: np.ndarray = np.zeros(0, np.int64)  # (Du,) flat position of the upper edge
     universe_lo: np.ndarray = np.zeros(0)  # (Du,) box of the upper edge
     universe_hi: np.ndarray = np.zeros(0)  # (Du,)
@@ -240,7 +241,7 @@ def make_space(params: FleetParams, cfg: FleetConfig, learn_weights: bool = Fals
     eng = _engines("product")
     vertex_pos, groups, learned, scale, labels = [], {}, [], [], []
     weight_pos, weight_max = [], []
-    uni = {}  # "engine.outK" -> (positions, edge position, lo, hi)
+    uni = {}  # "engine.outK" -> (edge position, lo, hi)
     for field in ENGINES:
         s = eng[field].structure
         ep, pp = getattr(params, field), getattr(pos_tree, field)
@@ -257,12 +258,7 @@ def make_space(params: FleetParams, cfg: FleetConfig, learn_weights: bool = Fals
                         raise ValueError(f"params.{field}: the universe of {var.name!r} is "
                                          f"learned by scaling; its upper edge must be > 0, "
                                          f"got {hi}")
-                    upos = list(np.asarray(ppv.range).ravel())
-                    for t, ppt in zip(var.terms, ppv.terms):
-                        k = 2 if t.kind == "Rectangle" else 3 if t.kind == "Triangle" else 4
-                        upos += list(np.asarray(ppt)[:k])
-                    uni[uname] = (np.asarray(upos, np.int64), int(np.asarray(ppv.range)[1]),
-                                  min(ulo, hi), max(uhi, hi))
+                    uni[uname] = (int(np.asarray(ppv.range)[1]), min(ulo, hi), max(uhi, hi))
                 for t, pt, ppt in zip(var.terms, pv.terms, ppv.terms):
                     if t.kind not in _SORTED_KINDS:
                         raise ValueError(f"params.{field}: term {t.name!r} of {var.name!r} is "
@@ -311,15 +307,15 @@ def make_space(params: FleetParams, cfg: FleetConfig, learn_weights: bool = Fals
         weight_max=np.asarray(weight_max, np.float64), config_base=cbase,
         config_fields=tuple(CONFIG_BOUNDS), config_lo=np.asarray(lo_c),
         config_hi=np.asarray(hi_c),
-        universe_pos=tuple(uni[u][0] for u in UNIVERSE_BOUNDS),
-        universe_edge=np.asarray([uni[u][1] for u in UNIVERSE_BOUNDS], np.int64),
-        universe_lo=np.asarray([uni[u][2] for u in UNIVERSE_BOUNDS], np.float64),
-        universe_hi=np.asarray([uni[u][3] for u in UNIVERSE_BOUNDS], np.float64),
+        universes=tuple(parse_mf(f"mf:{u}") for u in UNIVERSE_BOUNDS),
+        universe_edge=np.asarray([uni[u][0] for u in UNIVERSE_BOUNDS], np.int64),
+        universe_lo=np.asarray([uni[u][1] for u in UNIVERSE_BOUNDS], np.float64),
+        universe_hi=np.asarray([uni[u][2] for u in UNIVERSE_BOUNDS], np.float64),
         labels=tuple(labels))
 
 
 def _segments(space: ParamSpace):
-    """(Dv, Dw, Dc); the Du universe entries are θ's last ``len(space.universe_pos)``."""
+    """(Dv, Dw, Dc); the Du universe entries are θ's last ``len(space.universes)``."""
     dv, dw = len(space.learned), len(space.weight_pos)
     return dv, dw, len(space.config_fields)
 
@@ -350,14 +346,14 @@ def theta_to_params(space: ParamSpace, theta) -> tuple[FleetParams, FleetConfig]
         w0 = flat[space.weight_pos]
         w = jnp.clip(w0 + theta[dv:dv + dw], 0.0, jnp.asarray(space.weight_max, dt))
         flat = flat.at[space.weight_pos].set(w)
-    for u, pos in enumerate(space.universe_pos):  # scale a whole universe (after the sort)
-        x0 = float(space.base_flat[space.universe_edge[u]])
-        lo, hi = float(space.universe_lo[u]), float(space.universe_hi[u])
-        x = jnp.clip(x0 + (hi - lo) * theta[dv + dw + dc + u], lo, hi)
-        flat = flat.at[pos].set(flat[pos] * (x / x0))
     offs = np.cumsum([0] + [int(np.prod(s)) for s in space.leaf_shapes])
     leaves = [flat[offs[i]:offs[i + 1]].reshape(s) for i, s in enumerate(space.leaf_shapes)]
     params = jax.tree.unflatten(space.treedef, leaves)
+    for u, var in enumerate(space.universes):  # scale a whole universe (after the sort)
+        x0 = float(space.base_flat[space.universe_edge[u]])
+        lo, hi = float(space.universe_lo[u]), float(space.universe_hi[u])
+        x = jnp.clip(x0 + (hi - lo) * theta[dv + dw + dc + u], lo, hi)
+        params = scale_variable(params, *var, x / x0)
     tc = theta[dv + dw:dv + dw + dc]
     lo, hi = jnp.asarray(space.config_lo, dt), jnp.asarray(space.config_hi, dt)
     base = jnp.asarray([float(getattr(space.config_base, f)) for f in space.config_fields], dt)
@@ -377,22 +373,22 @@ def params_to_theta(space: ParamSpace, params: FleetParams, cfg: FleetConfig) ->
             the first such number.
     """
     params, cfg = check_params(params), check_config(cfg)
-    leaves = [np.asarray(x, np.float64).ravel() for x in jax.tree.leaves(params)]
-    flat = np.concatenate(leaves)
-    if flat.shape != space.base_flat.shape:
-        raise ValueError(f"params: expected {space.base_flat.size} numbers, got {flat.size}")
     dv, dw, dc = _segments(space)
     theta = np.zeros(space.size)
-    flat = flat.copy()
-    for u, pos in enumerate(space.universe_pos):  # undo the universe scales first
-        x0, x = float(space.base_flat[space.universe_edge[u]]), float(flat[space.universe_edge[u]])
+    for u, var in enumerate(space.universes):  # undo the universe scales first
+        field, io, i = var
+        group = getattr(params, field).inputs if io == "in" else getattr(params, field).outputs
+        x0, x = float(space.base_flat[space.universe_edge[u]]), float(group[i].range[1])
         lo, hi = space.universe_lo[u], space.universe_hi[u]
         if not lo <= x <= hi:
             raise ValueError(f"params: the upper edge of {space.labels[dv + dw + dc + u]} is "
                              f"{x}, outside the space's box [{lo}, {hi}]")
         theta[dv + dw + dc + u] = (x - x0) / (hi - lo)
-        flat[pos] = flat[pos] * (x0 / x)
-        flat[space.universe_edge[u]] = x0  # exact, whatever the rounding
+        params = scale_variable(params, *var, x0 / x)
+    flat = np.concatenate([np.asarray(x, np.float64).ravel() for x in jax.tree.leaves(params)])
+    if flat.shape != space.base_flat.shape:
+        raise ValueError(f"params: expected {space.base_flat.size} numbers, got {flat.size}")
+    flat[space.universe_edge] = space.base_flat[space.universe_edge]  # exact, whatever rounding
     is_learned = np.zeros(len(space.vertex_pos), bool)
     is_learned[space.learned] = True
     slot = -np.ones(len(space.vertex_pos), np.int64)
@@ -447,7 +443,7 @@ def space_digest(space: ParamSpace) -> str:
     h = hashlib.sha256()
     for a in (space.base_flat, space.vertex_pos, space.learned, space.scale, space.weight_pos,
               space.weight_max, space.config_lo, space.config_hi, *space.groups,
-              *space.universe_pos, space.universe_edge, space.universe_lo, space.universe_hi,
+              space.universe_edge, space.universe_lo, space.universe_hi,
               *(np.asarray(v) for v in space.config_base)):
         a = np.ascontiguousarray(a)
         h.update(f"{a.dtype.str}{a.shape}".encode())

@@ -634,18 +634,11 @@ def plot_membership_change(before, after, path, names=("tuned", "learned")):
         path: PNG file to write.
         names: legend names of ``before`` and ``after``.
     """
-    import functools
-
-    import jax
     from matplotlib.lines import Line2D
 
     from .._util import atomic_savefig
-    from ..fuzzy import membership
+    from ..fuzzy._plot import _figure, _membership_fn, axis_label
     from ._config import ENGINES, _engines
-
-    @functools.cache
-    def mu_fn(kind):
-        return jax.jit(functools.partial(membership, kind))
 
     eng = _engines("product")
     rows = []
@@ -657,7 +650,7 @@ def plot_membership_change(before, after, path, names=("tuned", "learned")):
                      + [(v, "out", pa, pb) for v, pa, pb in zip(st.outputs, a.outputs,
                                                                 b.outputs)]))
     ncol = max(len(r[1]) for r in rows)
-    fig = plt_figure(3.1 * ncol, 2.35 * len(rows) + 0.8)
+    fig = _figure(3.1 * ncol, 2.35 * len(rows) + 0.8)
     for r, (field, panels) in enumerate(rows):
         for c, (var, side, pa, pb) in enumerate(panels):
             ax = fig.add_subplot(len(rows), ncol, r * ncol + c + 1)
@@ -666,11 +659,11 @@ def plot_membership_change(before, after, path, names=("tuned", "learned")):
             xs = np.linspace(lo, hi, 301)
             for k, (t, ta, tb) in enumerate(zip(var.terms, pa.terms, pb.terms)):
                 for tp, ls in ((ta, "--"), (tb, "-")):
-                    ax.plot(xs, np.asarray(mu_fn(t.kind)(np.asarray(tp, float), xs)),
+                    ax.plot(xs, np.asarray(_membership_fn(t.kind)(np.asarray(tp, float), xs)),
                             ls=ls, color=f"C{k % 10}", lw=1.2)
             ax.set_ylim(-0.03, 1.08)
             ax.set_title(f"{field} {side} {var.name}", fontsize=8)
-            ax.set_xlabel(_unit_label(var), fontsize=7)
+            ax.set_xlabel(axis_label(var), fontsize=7)
             ax.tick_params(labelsize=6)
             if c == 0:
                 ax.set_ylabel("μ", fontsize=8)
@@ -680,23 +673,6 @@ def plot_membership_change(before, after, path, names=("tuned", "learned")):
                  f"{names[1]} (solid); colours: terms", fontsize=11)
     fig.tight_layout(rect=(0, 0, 1, 0.97))
     return atomic_savefig(fig, pathlib.Path(path), format="png", dpi=80)
-
-
-def plt_figure(width, height):
-    """A matplotlib Figure on an Agg canvas (no pyplot)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(width, height))
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def _unit_label(var) -> str:
-    from ..fuzzy._plot import unit
-
-    u = unit(var.description)
-    return f"{var.name} [{u}]" if u else var.name
 
 
 def fleet_study(outdir, quick: bool = False, progress: bool = True):
