@@ -44,13 +44,11 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 
 def _mean_ci(v) -> tuple[float, float]:
-    """Mean and normal 95 % half width."""
-    n = len(v)
-    m = sum(v) / n
-    if n < 2:
-        return m, float("nan")
-    sd = math.sqrt(sum((x - m) ** 2 for x in v) / (n - 1))
-    return m, 1.96 * sd / math.sqrt(n)
+    """Mean and normal 95 % half width (``fleet.study.mean_ci``)."""
+    from ds_jax.fleet.study import mean_ci
+
+    m, h, _ = mean_ci(v)
+    return m, h
 
 
 def summary_table(rows) -> list[str]:

@@ -538,8 +538,8 @@ def make_sweep(engine: Engine, centroid: str = "grid", chunk: int | None = None)
     Args:
         engine: from :func:`load_fll`.
         centroid: ``"grid"`` or ``"levels"``, as in :func:`make_inference`.
-        chunk: columns per step; None: ``SWEEP_CHUNK`` on CPU (measured on bench80, 1,000
-            sets x 1,000 inputs: 2,048 columns 0.9x the batch path's rate, 32,768 1.2x),
+        chunk: columns per step; None: ``SWEEP_CHUNK`` on CPU (bench80, 1,000 sets x 1,000
+            inputs: 95 % of the batch path's rate, docs/benchmarks.md ``fuzzy_bench:sweep``),
             everything at once elsewhere.
 
     Example:

@@ -25,7 +25,7 @@ import numpy as np
 from . import _engine, _terms
 from ._api import Engine, _as_matrix, _check_engine
 from ._norms import snorm, tnorm
-from ._structure import EngineParams
+from ._structure import EngineParams, cast_params
 
 
 @dataclasses.dataclass(frozen=True)
@@ -146,7 +146,7 @@ def explain(engine: Engine, x, params: EngineParams | None = None) -> Explanatio
         _check_params(_spec(engine.params), params, engine.name)
     S = engine.structure
     dt = _default_dtype()
-    P = _cast(params if params is not None else engine.params, dt)
+    P = cast_params(params if params is not None else engine.params, dt)
     rec: dict = {}
     xj = jnp.asarray(xv, dt)
     _, y = _engine.step(S, P, _engine.init_state(S, dt), xj, record=rec)
@@ -185,12 +185,6 @@ def explain(engine: Engine, x, params: EngineParams | None = None) -> Explanatio
                                         bool(np.asarray(fi)), shares.get((bi, r), {})))
     outputs = {v.name: float(y[o]) for o, v in enumerate(S.outputs)}
     return Explanation(xin, outputs, tuple(rules), sets)
-
-
-def _cast(params, dt):
-    import jax
-
-    return jax.tree.map(lambda a: jnp.asarray(a, dt), params)
 
 
 def _output_sets(engine, P, o, var, y_all, owners, terms, d, impls, xj, dt) -> OutputSets:

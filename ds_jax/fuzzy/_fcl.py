@@ -32,6 +32,7 @@ import numpy as np
 
 from . import _fll, _terms
 from ._errors import FllError
+from ._fis import DEFAULT_RESOLUTION
 from ._norms import HEDGES, SNORMS, TNORMS
 from ._structure import Proposition, Structure, check_semantics
 
@@ -63,7 +64,6 @@ _STATEMENTS = {"TERM", "RANGE", "METHOD", "ACCU", "DEFAULT", "LOCK", "ENABLED", 
 _RULE_WORDS = {"if", "then", "is", "and", "or", "with", *HEDGES}
 _NAME = re.compile(r"[A-Za-z0-9_.]+\Z")
 _KIND_BY_UPPER = {k.upper(): k for k in _terms.KINDS}
-_DEFAULT_RESOLUTION = {"fuzzylite6": 100, "fuzzylite8": 1000}  # fuzzylite C++ 6.0 / main
 
 
 # ---------------------------------------------------------------------------- text to statements
@@ -562,7 +562,7 @@ def parse_fcl(path_or_text, default_resolution: int | None = None,
     """Parses FCL into ``(Structure, EngineParams)``. See ``load_fcl``."""
     check_semantics(semantics)
     if default_resolution is None:
-        default_resolution = _DEFAULT_RESOLUTION[semantics]
+        default_resolution = DEFAULT_RESOLUTION[semantics]
     if (isinstance(default_resolution, bool) or not isinstance(default_resolution, int)
             or not 1 <= default_resolution <= _fll.MAX_RESOLUTION):
         raise ValueError(f"default_resolution must be None or an int in [1, "
@@ -627,7 +627,7 @@ def format_fcl(structure: Structure, params, fuzzylite_compatible: bool = False)
                         "is read with fuzzylite 6 semantics")
     for name, _ in getattr(S, "hedges", ()):
         problems.append(f"formula hedge {name!r} (FCL has no spelling for HedgeFunction)")
-    default_res = _DEFAULT_RESOLUTION[S.semantics]
+    default_res = DEFAULT_RESOLUTION[S.semantics]
     lines = ["//Code automatically generated with ds_jax.", "",
              f"FUNCTION_BLOCK {S.name}".rstrip(), *_comment(S.description, ""), "",
              "VAR_INPUT"]

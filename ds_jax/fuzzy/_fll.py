@@ -20,7 +20,7 @@ import os
 
 import numpy as np
 
-from . import _terms
+from . import _engine, _terms
 from ._errors import FllError
 from ._expr import parse_expression
 from ._norms import FUNCTION_NORMS, HEDGE_FUNCTION, HEDGES, SNORMS, TNORMS, formula
@@ -626,12 +626,6 @@ class _RuleParser:
         return Conclusion(self.outputs[t], term, hedges)
 
 
-def _uses_outputs(node) -> bool:
-    if isinstance(node, Proposition):
-        return node.output
-    return _uses_outputs(node.left) or _uses_outputs(node.right)
-
-
 def fl8_refusal(out_vars, blocks):
     """``(output index, reason)`` of what pyfuzzylite 8 raises for while processing (so
     ds_jax refuses it when building), or None."""
@@ -705,7 +699,7 @@ def _build(name, description, inputs, outputs, blocks, dialect, default_resoluti
                 raise FllError("rule uses 'and' but the block's conjunction is none", ln, "and")
             if _uses_op(ante, "or") and b.disjunction is None:
                 raise FllError("rule uses 'or' but the block's disjunction is none", ln, "or")
-            if b.activation != "General" and _uses_outputs(ante):
+            if b.activation != "General" and _engine._uses_outputs(ante):
                 raise FllError(f"activation {b.activation} with a rule that reads an output "
                                "variable is not supported (use General)", ln, "rule")
             rules.append(Rule(text, ante, cons))

@@ -29,7 +29,7 @@ import argparse
 import json
 import pathlib
 
-from .._util import atomic_text, positive_float, standalone_main
+from .._util import atomic_text, nonneg_float, positive_float, standalone_main
 from ._io import data_warnings_as_lines
 from ._traj_io import TRAJECTORY_FORMATS
 from ._traj_plot import plot_trajectory_error
@@ -46,16 +46,6 @@ from ._trajectory import (
 _ORDER = ("rmse", "mean", "median", "std", "min", "max")
 
 
-def _nonneg(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}") from None
-    if not (v >= 0 and v != float("inf")):
-        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
-    return v
-
-
 def _common(p: argparse.ArgumentParser, align_default: str):
     p.add_argument("gt", metavar="GT", help="ground-truth trajectory (TUM, KITTI or EuRoC)")
     p.add_argument("est", metavar="EST", help="estimated trajectory (TUM, KITTI or EuRoC)")
@@ -69,7 +59,7 @@ def _common(p: argparse.ArgumentParser, align_default: str):
     p.add_argument("--format", choices=("auto",) + TRAJECTORY_FORMATS, default="auto",
                    help="file format of GT and EST (default: told from each file's first "
                         "line)")
-    p.add_argument("--max-diff", type=_nonneg, default=TRAJ_MAX_DIFFERENCE, metavar="S",
+    p.add_argument("--max-diff", type=nonneg_float, default=TRAJ_MAX_DIFFERENCE, metavar="S",
                    help="timestamp association tolerance in seconds (default: %(default)s)")
     p.add_argument("--json", metavar="OUT", help="also write the statistics as JSON")
     p.add_argument("--plot", metavar="PNG",
@@ -104,7 +94,7 @@ def add_parsers(subparsers) -> None:
                         "r (radians) (default: %(default)s)")
     r.add_argument("--all-pairs", action="store_true",
                    help="use every pair D apart, not only consecutive ones")
-    r.add_argument("--delta-tol", type=_nonneg, default=DELTA_TOL, metavar="X",
+    r.add_argument("--delta-tol", type=nonneg_float, default=DELTA_TOL, metavar="X",
                    help="relative tolerance of --all-pairs for m/d/r deltas "
                         "(default: %(default)s)")
     r.add_argument("--pairs-from-reference", action="store_true",

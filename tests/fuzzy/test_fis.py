@@ -563,8 +563,6 @@ def test_load_dispatches_on_suffix(tmp_path):
 def test_fuzzylites_unclosed_binarymf_quote():
     """fuzzylite's FisExporter writes ``'binarymf,[...]`` (a quote missing); its importer,
     which drops quotes, reads it, and so does load_fis."""
-    if "Binary" not in fuzzy.KINDS:
-        pytest.skip("the Binary term is not in this build")
     eng = fuzzy.load_fis(TINY.replace("MF2='hi':'trimf',[0 1 1]", "MF2='hi':'binarymf,[0.5 1]"))
     t = eng.structure.inputs[0].terms[1]
     assert (t.name, t.kind) == ("hi", "Binary")

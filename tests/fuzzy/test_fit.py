@@ -81,8 +81,7 @@ def test_mamdani_example_recovered_from_its_outputs(dimmer):
     val = res.history["validation"]
     assert val.shape == (2, 150) and val[res.best_seed, -1] < val[res.best_seed, 0]
     # the best of the vmapped seeds is kept
-    assert res.loss == pytest.approx(np.nanmin(val), rel=1e-6, abs=1e-12) or \
-        res.loss <= np.nanmin(val)
+    assert res.loss == pytest.approx(np.nanmin(val), rel=1e-6, abs=1e-12)
 
 
 def test_sweep_vmaps_the_batch_minor_function(dimmer):
