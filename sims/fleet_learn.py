@@ -7,7 +7,7 @@ on from the last finished generation or the last cached batch chunk):
 * ``kinematic`` — :func:`ds_jax.fleet.learn` into ``OUT/kinematic`` (SNES, the kinematic
   learning setup ``fleet.learn_setup("kinematic")``) from ``--base``;
 * ``mjx`` — the same into ``OUT/mjx``, in MJX physics, from the kinematic stage's export
-  (``--mjx-generations 0``: skipped);
+  (without one: from ``--base-dir`` or ``--base``; ``--mjx-generations 0``: skipped);
 * ``evaluate`` — the result (the last stage's export), ``tuned`` and ``design`` on the fleet
   study's random courses (seed 2021; 1,024 MJX courses with the full SR4000 on a GPU, the
   quick kinematic batch on a CPU) and on the thesis course from 8 jittered starts (MJX,
@@ -210,7 +210,8 @@ def main(argv=None) -> int:
         mlc = kin._replace(generations=args.mjx_generations, population=args.mjx_population,
                            courses=args.mjx_courses, val_courses=args.mjx_courses,
                            test_courses=min(args.test_courses, 64))
-        base = fleet.load_learned(out / "kinematic")
+        if "kinematic" in stages or (out / "kinematic" / "config.json").exists():
+            base = fleet.load_learned(out / "kinematic")
         if not _learn_stage(fleet, out / "mjx", mlc, msetup, base, args.budget_s, t0,
                             args.finish_on_budget):
             return 0
