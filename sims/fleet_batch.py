@@ -28,7 +28,6 @@ tuned; max deviation ≤ 0.20 m 0.0 % and 43.8 %.
 from __future__ import annotations
 
 import argparse
-import json
 import pathlib
 import sys
 
@@ -116,6 +115,7 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     import jax
 
+    from ds_jax import io
     from ds_jax.fleet import study
 
     jax.config.update("jax_enable_x64", True)
@@ -135,7 +135,7 @@ def main(argv=None) -> int:
         doc[v] = {**bt, "summary": summs[v]}
         print(f"{LABELS[v]}: {bt['b']} courses, {bt['physics']} on {bt['device']}, "
               f"{bt['wall_s']:.1f} s flying (first chunk {bt['first_chunk_s']:.1f} s)")
-    (out / "fleet_batch.json").write_text(json.dumps(doc, indent=1, default=float) + "\n")
+    io.atomic_json(out / "fleet_batch.json", doc)
     plot(summs, records, out / "fleet_batch.png")
     print("\n".join(study.batch_table(summs)))
     print(out / "fleet_batch.json")

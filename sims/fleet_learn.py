@@ -119,6 +119,8 @@ def _learn_stage(fleet, folder, lc, setup, base, budget_s, t0, finish=False) -> 
 def _evaluate(fleet, study, out, result_dir, quick, n_courses):
     import jax
 
+    from ds_jax import io
+
     learned = fleet.load_learned(result_dir)
     doc = {"result": str(result_dir), "device": str(jax.devices()[0]), "batch": {},
            "starts": {}}
@@ -134,7 +136,7 @@ def _evaluate(fleet, study, out, result_dir, quick, n_courses):
         print(f"batch {v:7s}: success {s['success'][0]:.3f} collision "
               f"{s['any_collision'][0]:.3f} within 0.20 m {s['within_020'][0]:.3f} time "
               f"{s['time_to_goal_s'][0]:.1f} s ({bt['wall_s']:.1f} s)", flush=True)
-        (out / "evaluate.json").write_text(json.dumps(doc, indent=1, default=str))
+        io.atomic_json(out / "evaluate.json", doc)
     if not quick:
         for v in ("learned", "tuned"):
             st = study.thesis_starts(variant=v, settings=learned if v == "learned" else None)
@@ -146,7 +148,7 @@ def _evaluate(fleet, study, out, result_dir, quick, n_courses):
             print(f"thesis course, 8 starts, {v}: {doc['starts'][v]['within_020']} within "
                   f"0.20 m, {doc['starts'][v]['with_collision']} with a collision; max dev "
                   + ", ".join(f"{d:.3f}" for d in dev), flush=True)
-            (out / "evaluate.json").write_text(json.dumps(doc, indent=1, default=str))
+            io.atomic_json(out / "evaluate.json", doc)
     return doc
 
 

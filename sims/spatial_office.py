@@ -22,7 +22,6 @@ on this CPU: its Table II is the ``ds-jax reproduce --full`` report's.
 from __future__ import annotations
 
 import argparse
-import json
 import pathlib
 import sys
 import time
@@ -59,6 +58,7 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     from tqdm.auto import tqdm
 
+    from ds_jax import io
     from ds_jax.spatial import study
 
     out = pathlib.Path(args.out)
@@ -77,7 +77,7 @@ def main(argv=None) -> int:
            "anticipation_m": res["anticipation"], "table2": {str(h): v for h, v in t2.items()},
            "thesis_table2": {str(h): v for h, v in study.THESIS["table2"].items()},
            "wall_s": wall}
-    (out / "office.json").write_text(json.dumps(doc, indent=1) + "\n")
+    io.atomic_json(out / "office.json", doc)
     print("\n".join(table2_lines(t2, study.THESIS["table2"])))
     print(f"{res['n_frames']} frames ({res['duration_s']:.0f} s of circuit), "
           f"{res['n_record']} recorded, {res['n_stop']} stops; {wall:.1f} s")

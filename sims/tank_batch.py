@@ -27,7 +27,6 @@ at 18.25 m (means over noise 0.5-2 × Table 1, outliers 0-10 %, 3 seeds); observ
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import pathlib
 import sys
@@ -98,6 +97,7 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     import jax
 
+    from ds_jax import io
     from ds_jax.tank import study
 
     jax.config.update("jax_enable_x64", True)
@@ -108,7 +108,7 @@ def main(argv=None) -> int:
     wall = time.perf_counter() - t0
     doc = {**res, "quick": bool(args.quick), "wall_s": wall,
            "device": jax.devices()[0].device_kind}
-    (out / "tank_batch.json").write_text(json.dumps(doc, indent=1) + "\n")
+    io.atomic_json(out / "tank_batch.json", doc)
     plot(res["rows"], out / "tank_batch.png")
     tps = res["tanks_per_s"]
     print("\n".join(summary_table(res["rows"])))
