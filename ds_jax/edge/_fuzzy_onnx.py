@@ -32,7 +32,13 @@ import math
 
 import numpy as np
 
-from ds_jax.fuzzy._structure import Proposition, numpy_params
+from ds_jax.fuzzy._structure import (
+    Proposition,
+    conclusions_by_output,
+    flatten,
+    numpy_params,
+    uses_outputs,
+)
 
 from . import _export as E
 from ._export import (
@@ -402,21 +408,6 @@ class _Chunk:
     implication: str | None
 
 
-def _flatten(node, op):
-    if isinstance(node, Proposition):
-        return [node]
-    if node.op != op:
-        return None
-    left, right = _flatten(node.left, op), _flatten(node.right, op)
-    return None if left is None or right is None else left + right
-
-
-def _uses_outputs(node) -> bool:
-    if isinstance(node, Proposition):
-        return node.output
-    return _uses_outputs(node.left) or _uses_outputs(node.right)
-
-
 class _Compiler:
     def __init__(self, engine, params):
         self.S = S = engine.structure
@@ -559,11 +550,11 @@ class _Compiler:
 
         groups = {"and": [], "or": [], "tree": []}
         for r, rule in enumerate(block.rules):
-            chain = _flatten(rule.antecedent, "and")
+            chain = flatten(rule.antecedent, "and")
             if chain is not None and ((len(chain) > 1 and conj is not None) or len(chain) == 1):
                 groups["and"].append((r, [pid(p) for p in chain]))
                 continue
-            chain = _flatten(rule.antecedent, "or")
+            chain = flatten(rule.antecedent, "or")
             if chain is not None and disj is not None:
                 groups["or"].append((r, [pid(p) for p in chain]))
                 continue
@@ -627,18 +618,7 @@ class _Compiler:
 
     def _emit(self, block, rule_ids, degree, fired):
         S = self.S
-        by_out: dict = {}
-        for pos, r in enumerate(rule_ids):
-            # fuzzylite's Consequent::modify hedges the degree in place, so a conclusion's
-            # hedges also apply to the later conclusions of the same rule
-            chain: tuple = ()
-            for c in block.rules[r].consequents:
-                if S.outputs[c.var].enabled:
-                    chain = chain + (c.hedges,)
-                by_out.setdefault(c.var, []).append((pos, c, chain))
-        for o, items in by_out.items():
-            if not S.outputs[o].enabled:
-                continue
+        for o, items in conclusions_by_output(S, block, rule_ids).items():
             pos = np.array([p for p, _, _ in items])
             d, f = take(degree, pos), take(fired, pos)
             chains = [ch for _, _, ch in items]
@@ -663,7 +643,7 @@ class _Compiler:
             disj = _snorm(block.disjunction) if block.disjunction else None
             weights = np.asarray(P.weights[bi], np.float64)
             thr = S.threshold
-            if any(_uses_outputs(r.antecedent) for r in block.rules):
+            if any(uses_outputs(r.antecedent) for r in block.rules):
                 for r, rule in enumerate(block.rules):  # each rule sees earlier activations
                     deg = self.g.batch(mul(weights[r], self._tree(rule.antecedent, conj, disj,
                                                                   block, rule)))

@@ -36,6 +36,9 @@ from ._structure import (
     OutputVariable,
     Proposition,
     Structure,
+    conclusions_by_output,
+    flatten,
+    uses_outputs,
 )
 
 INTEGRAL = ("Centroid", "Bisector", "MeanOfMaximum", "SmallestOfMaximum", "LargestOfMaximum")
@@ -90,24 +93,6 @@ def _linear(p, xin, n_inputs):
     if n_c > n_inputs:
         out = out + p[n_c - 1]
     return out
-
-
-def _flatten(node, op):
-    """Proposition list of a pure chain of ``op`` (or a single proposition), else None."""
-    if isinstance(node, Proposition):
-        return [node]
-    if node.op != op:
-        return None
-    left, right = _flatten(node.left, op), _flatten(node.right, op)
-    if left is None or right is None:
-        return None
-    return left + right
-
-
-def _uses_outputs(node) -> bool:
-    if isinstance(node, Proposition):
-        return node.output
-    return _uses_outputs(node.left) or _uses_outputs(node.right)
 
 
 def _fold(fn, rows):
@@ -207,18 +192,7 @@ def step(structure: Structure, params: EngineParams, state: State, x, membership
 
     def emit(block, rule_ids, degree, fired):
         """Adds the activations of rules ``rule_ids`` (degree/fired aligned) to outputs."""
-        by_out: dict[int, list] = {}
-        for pos, r in enumerate(rule_ids):
-            # fuzzylite's Consequent::modify hedges the degree in place, so the hedges of a
-            # conclusion also apply to every later conclusion of the same rule (5.x-7.x)
-            chain: tuple = ()
-            for c in block.rules[r].consequents:
-                if S.outputs[c.var].enabled:
-                    chain = chain + (c.hedges,)
-                by_out.setdefault(c.var, []).append((pos, c, chain))
-        for o, items in by_out.items():
-            if not S.outputs[o].enabled:
-                continue
+        for o, items in conclusions_by_output(S, block, rule_ids).items():
             pos = np.array([p for p, _, _ in items])
             if len(pos) == degree.shape[0] and np.all(pos == np.arange(len(pos))):
                 d, f = degree, fired
@@ -257,7 +231,7 @@ def step(structure: Structure, params: EngineParams, state: State, x, membership
         conj = tnorm(block.conjunction) if block.conjunction else None
         disj = snorm(block.disjunction) if block.disjunction else None
         weights = P.weights[bi]
-        sequential = any(_uses_outputs(r.antecedent) for r in block.rules)
+        sequential = any(uses_outputs(r.antecedent) for r in block.rules)
         if sequential:
             # chained outputs in antecedents: each rule sees the activations before it
             for r, rule in enumerate(block.rules):
@@ -496,11 +470,11 @@ def _block_degrees(block, prop_value, tree_value, conj, disj, dtype, block_input
     groups = {"and": [], "or": [], "tree": []}
     for r, rule in enumerate(block.rules):
         a = rule.antecedent
-        chain = _flatten(a, "and")
+        chain = flatten(a, "and")
         if chain is not None and (len(chain) > 1 and conj is not None or len(chain) == 1):
             groups["and"].append((r, [pid(p) for p in chain]))
             continue
-        chain = _flatten(a, "or")
+        chain = flatten(a, "or")
         if chain is not None and disj is not None:
             groups["or"].append((r, [pid(p) for p in chain]))
             continue

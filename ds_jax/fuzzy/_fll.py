@@ -20,7 +20,7 @@ import os
 
 import numpy as np
 
-from . import _engine, _terms
+from . import _terms
 from ._errors import FllError
 from ._expr import parse_expression
 from ._norms import FUNCTION_NORMS, HEDGE_FUNCTION, HEDGES, SNORMS, TNORMS, formula
@@ -38,6 +38,7 @@ from ._structure import (
     Term,
     VariableParams,
     check_semantics,
+    uses_outputs,
 )
 
 MAX_VARIABLES = 1_000
@@ -699,7 +700,7 @@ def _build(name, description, inputs, outputs, blocks, dialect, default_resoluti
                 raise FllError("rule uses 'and' but the block's conjunction is none", ln, "and")
             if _uses_op(ante, "or") and b.disjunction is None:
                 raise FllError("rule uses 'or' but the block's disjunction is none", ln, "or")
-            if b.activation != "General" and _engine._uses_outputs(ante):
+            if b.activation != "General" and uses_outputs(ante):
                 raise FllError(f"activation {b.activation} with a rule that reads an output "
                                "variable is not supported (use General)", ln, "rule")
             rules.append(Rule(text, ante, cons))

@@ -168,6 +168,41 @@ class Structure:
 SEMANTICS = ("fuzzylite6", "fuzzylite8")
 
 
+def flatten(node, op):
+    """Proposition list of a pure chain of ``op`` (or a single proposition), else None."""
+    if isinstance(node, Proposition):
+        return [node]
+    if node.op != op:
+        return None
+    left, right = flatten(node.left, op), flatten(node.right, op)
+    return None if left is None or right is None else left + right
+
+
+def uses_outputs(node) -> bool:
+    """True when an antecedent reads an output variable (a chained engine: its rules
+    are evaluated one after another, each seeing the earlier rules' activations)."""
+    if isinstance(node, Proposition):
+        return node.output
+    return uses_outputs(node.left) or uses_outputs(node.right)
+
+
+def conclusions_by_output(S: Structure, block: RuleBlock, rule_ids) -> dict:
+    """The conclusions of ``block``'s rules ``rule_ids`` on enabled outputs, grouped by
+    output: ``{output index: [(position in rule_ids, Conclusion, hedge chain), ...]}``.
+
+    fuzzylite's ``Consequent::modify`` hedges the degree in place (5.x-7.x), so the chain
+    of a conclusion holds its own hedges after those of every earlier conclusion of the
+    same rule on an enabled output."""
+    by_out: dict[int, list] = {}
+    for pos, r in enumerate(rule_ids):
+        chain: tuple = ()
+        for c in block.rules[r].consequents:
+            if S.outputs[c.var].enabled:
+                chain = chain + (c.hedges,)
+                by_out.setdefault(c.var, []).append((pos, c, chain))
+    return by_out
+
+
 def check_semantics(semantics) -> str:
     """``semantics`` itself if it is one of ``SEMANTICS``, else a ValueError naming it."""
     if not isinstance(semantics, str) or semantics not in SEMANTICS:
