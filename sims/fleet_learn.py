@@ -77,6 +77,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--finish-on-budget", action="store_true",
                    help="when --budget-s stops a learning stage, export what it has and go on "
                         "to the next stage")
+    p.add_argument("--time-weight", type=float, default=None, metavar="X",
+                   help="fitness weight of the time to goal (default: FitnessWeights().time)")
+    p.add_argument("--margin-m", type=float, default=None, metavar="M",
+                   help="deviation threshold of the fitness's margin term, m (default: "
+                        "FitnessWeights().margin_m)")
     p.add_argument("--seed", type=int, default=0)
     return p
 
@@ -191,6 +196,10 @@ def main(argv=None) -> int:
                                 test_courses=args.test_courses, sigma=args.sigma,
                                 seed=args.seed)
         setup = fleet.learn_setup("kinematic")
+    given = {k: v for k, v in (("time", args.time_weight), ("margin_m", args.margin_m))
+             if v is not None}
+    if given:
+        kin = kin._replace(fitness=kin.fitness._replace(**given))
     result = None
     if args.base_dir is not None:
         if args.leader_speed is not None:
