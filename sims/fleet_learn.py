@@ -71,6 +71,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-courses", type=int, default=None,
                    help="random courses of the evaluation (default: the study's, 1,024 on "
                         "a GPU, 16 on a CPU)")
+    p.add_argument("--skip-starts", action="store_true",
+                   help="evaluate on the random courses only (not the thesis course's 8 starts)")
     p.add_argument("--budget-s", type=float, default=None,
                    help="stop a learning stage after the generation that passes this many "
                         "seconds (rerun to go on)")
@@ -121,7 +123,7 @@ def _learn_stage(fleet, folder, lc, setup, base, budget_s, t0, finish=False) -> 
     return True
 
 
-def _evaluate(fleet, study, out, result_dir, quick, n_courses):
+def _evaluate(fleet, study, out, result_dir, quick, n_courses, starts=True):
     import jax
 
     from ds_jax import io
@@ -142,7 +144,7 @@ def _evaluate(fleet, study, out, result_dir, quick, n_courses):
               f"{s['any_collision'][0]:.3f} within 0.20 m {s['within_020'][0]:.3f} time "
               f"{s['time_to_goal_s'][0]:.1f} s ({bt['wall_s']:.1f} s)", flush=True)
         io.atomic_json(out / "evaluate.json", doc)
-    if not quick:
+    if starts and not quick:
         for v in ("learned", "tuned"):
             st = study.thesis_starts(variant=v, settings=learned if v == "learned" else None)
             dev = [r["max_distance_deviation_m"] for r in st["records"]]
@@ -231,7 +233,7 @@ def main(argv=None) -> int:
         if result is None:
             result = out / ("mjx" if (out / "mjx" / "config.json").exists() else "kinematic")
         _evaluate(fleet, study, out, result, args.quick or jax.default_backend() != "gpu",
-                  args.eval_courses or (2 if args.quick else None))
+                  args.eval_courses or (2 if args.quick else None), not args.skip_starts)
     print(f"done in {time.perf_counter() - t0:.0f} s", flush=True)
     return 0
 
