@@ -16,11 +16,17 @@ on from the last finished generation or the last cached batch chunk):
 ``--budget-s`` stops a learning stage cleanly after the generation that passes it (exit 0;
 rerun to go on): for device calls with a time limit.
 
-Full run (NVIDIA H100 or H200 through the device tool, 2026-12-24; numbers and card in
-docs/fleet.md, "Second device run")::
+The runs made with it (docs/fleet.md, "Second run" and "Third run"; each folder's README
+names its command, machine and time): ``sims/runs/fleet_learn_v2_cpu`` (kinematic, 2-core CPU,
+33 min; shipped as ``learned``) and ``sims/runs/fleet_learn_v3_mjx_cpu`` (MJX from the second,
+2-core CPU, 39 min); both evaluated on the study's 1,024 MJX courses on an H100 with::
 
-    python sims/fleet_learn.py --out sims/runs/fleet_learn_v2 --base learned \\
-        --generations 30 --population 64 --courses 64 --val-courses 64 --test-courses 256
+    python sims/fleet_learn.py --out DIR --stages evaluate --skip-starts   # export in DIR/mjx
+
+A device-sized run from the shipped variant (not made yet)::
+
+    python sims/fleet_learn.py --out DIR --stages mjx,evaluate --base learned \\
+        --mjx-generations 30 --mjx-population 32 --mjx-courses 32 --budget-s 500
 
 Quick (CPU smoke, a minute or two)::
 
