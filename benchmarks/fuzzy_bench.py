@@ -731,6 +731,9 @@ def _sweep(jax, jnp, np_, f, params, eng, model, X, sweep, dtype, dtype_name, ch
                    holder["y"])
 
 
+SWEEP_GPU_CHUNK = 10**6  # columns per make_sweep step of the extra GPU row
+
+
 def _sweep_batched(jax, jnp, np_, eng, stacked, xj, n_sets, n_in, dtype_name, repeats, result,
                    y_ref):
     """The same sweep as ``jax.vmap(make_batched_inference(eng), (0, None))`` (the batch
@@ -744,6 +747,11 @@ def _sweep_batched(jax, jnp, np_, eng, stacked, xj, n_sets, n_in, dtype_name, re
     fns = {"vmap(make_batched_inference)": jax.jit(jax.vmap(g, in_axes=(0, None)))}
     if hasattr(fuzzy, "make_sweep"):
         fns["make_sweep"] = fuzzy.make_sweep(eng)
+        if jax.default_backend() != "cpu" and n_sets * n_in > SWEEP_GPU_CHUNK:
+            # the H100 batch path ran 6.8e8/s in lax.map steps of 1e6 rows against 9.9e7/s
+            # for 1e7 rows at once (docs/benchmarks.md): the sweep in steps of that width too
+            fns[f"make_sweep, chunk {SWEEP_GPU_CHUNK:.0e}"] = fuzzy.make_sweep(
+                eng, chunk=SWEEP_GPU_CHUNK)
     params0 = jax.tree.map(lambda a: a[0], stacked)
     x_all = jnp.tile(xj, (n_sets, 1))
     n = n_sets * n_in
