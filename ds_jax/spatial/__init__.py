@@ -68,7 +68,7 @@ _EXPORTS = {
     "_metrics": (
         "MOTData", "MOTEvents", "MOTSummary", "evaluate_mot", "iou_matrix", "mot_metrics",
         "read_mot", "tokens_without_velocity", "write_mot", "write_mot_events"),
-    "_hota": ("HOTA_ALPHAS", "HOTAResult", "combine_hota"),
+    "_hota": ("HOTA_ALPHAS", "HOTA_SCORES", "HOTAResult", "combine_hota"),
 }
 _WHERE = {name: mod for mod, names in _EXPORTS.items() for name in names}
 __all__ = sorted(_WHERE)

@@ -36,14 +36,14 @@ import math
 import pathlib
 
 from .._util import atomic_text, nonneg_float, positive_int, standalone_main
+from ._hota import HOTA_SCORES
 from ._io import data_warnings_as_lines
 from ._metrics import CONTINUITY, DISTANCES, evaluate_mot, read_mot, write_mot_events
 
 _PRINT = ("mota", "motp", "idf1", "idp", "idr", "num_switches", "num_false_positives",
           "num_misses", "num_matches", "num_objects", "num_predictions", "num_frames",
           "mostly_tracked", "partially_tracked", "mostly_lost", "num_fragmentations",
-          "moda", "num_transfer", "num_ascend", "num_migrate", "hota", "deta", "assa", "loca",
-          "detre", "detpr", "assre", "asspr")
+          "moda", "num_transfer", "num_ascend", "num_migrate") + HOTA_SCORES
 
 
 def _threshold(text: str) -> float:
@@ -115,8 +115,7 @@ def _cmd_mot(args) -> int:
         doc = {k: finite(v) for k, v in d.items()}
         h = res.hota_alpha
         doc["hota_alpha"] = {k: [finite(float(x)) for x in getattr(h, k)]
-                             for k in ("alpha", "hota", "deta", "assa", "loca", "detre",
-                                       "detpr", "assre", "asspr")}
+                             for k in ("alpha",) + HOTA_SCORES}
         doc.update(gt=str(args.gt), hyp=str(args.hyp), distance=args.distance,
                    threshold=args.threshold, frames=args.frames,
                    max_switch_time=finite(float(args.max_switch_time)),

@@ -62,10 +62,11 @@ class HOTAResult(NamedTuple):
 
     def means(self) -> dict:
         """``{"hota": …, "deta": …, …}``: each score averaged over the 19 thresholds."""
-        return {k: float(np.mean(getattr(self, k))) for k in _SCORES}
+        return {k: float(np.mean(getattr(self, k))) for k in HOTA_SCORES}
 
 
-_SCORES = ("hota", "deta", "assa", "loca", "detre", "detpr", "assre", "asspr")
+#: The per-threshold scores of :class:`HOTAResult` (``means()``'s keys), in report order.
+HOTA_SCORES = ("hota", "deta", "assa", "loca", "detre", "detpr", "assre", "asspr")
 
 
 def _final(tp, fn, fp, assa, assre, asspr, loca) -> HOTAResult:

@@ -91,7 +91,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from .._util import atomic_text
-from ._hota import HOTAResult, _HOTAPairs, similarity
+from ._hota import HOTA_SCORES, HOTAResult, _HOTAPairs, similarity
 
 DISTANCES = ("iou", "euclidean")
 CONTINUITY = ("mutual", "motmetrics")  # step 1's rule (mot_metrics(continuity=))
@@ -909,8 +909,7 @@ def mot_metrics(gt_frames, gt_ids, gt_features, hyp_frames, hyp_ids, hyp_feature
         hres = hp.result(MAX_ID_PAIRS)
         hm = hres.means()
     else:
-        hres, hm = None, dict.fromkeys(("hota", "deta", "assa", "loca", "detre", "detpr",
-                                        "assre", "asspr"), math.nan)
+        hres, hm = None, dict.fromkeys(HOTA_SCORES, math.nan)
     ev = None
     if events:
         ev = MOTEvents(frame=np.asarray([r[0] for r in log], np.int64),
