@@ -182,6 +182,23 @@ class MOTEvents(NamedTuple):
 # -------------------------------------------------------------------------- distances
 
 
+def _extents(a):
+    """``(x0, y0, x1, y1, area)`` of boxes ``(left, top, width, height)`` (rows of ``a``)."""
+    return a[:, 0], a[:, 1], a[:, 0] + a[:, 2], a[:, 1] + a[:, 3], a[:, 2] * a[:, 3]
+
+
+def _iou(ea, eb):
+    """IoU of boxes given by :func:`_extents` tuples (broadcasting); union 0 gives NaN.
+    The one formula of :func:`iou_matrix`, the sparse pair search and the pair distances."""
+    ax0, ay0, ax1, ay1, aarea = ea
+    bx0, by0, bx1, by1, barea = eb
+    iw = np.clip(np.minimum(ax1, bx1) - np.maximum(ax0, bx0), 0, None)
+    ih = np.clip(np.minimum(ay1, by1) - np.maximum(ay0, by0), 0, None)
+    inter = iw * ih
+    union = aarea + barea - inter
+    return np.where(union > 0, inter / np.where(union > 0, union, 1.0), np.nan)
+
+
 def iou_matrix(a, b):
     """IoU of boxes ``(left, top, width, height)``: ``a (n, 4)``, ``b (m, 4)`` -> ``(n, m)``.
 
@@ -189,16 +206,9 @@ def iou_matrix(a, b):
     """
     a = np.asarray(a, dtype=float).reshape(-1, 4)
     b = np.asarray(b, dtype=float).reshape(-1, 4)
-    ax0, ay0, ax1, ay1 = a[:, 0], a[:, 1], a[:, 0] + a[:, 2], a[:, 1] + a[:, 3]
-    bx0, by0, bx1, by1 = b[:, 0], b[:, 1], b[:, 0] + b[:, 2], b[:, 1] + b[:, 3]
-    iw = np.clip(np.minimum(ax1[:, None], bx1[None, :]) - np.maximum(ax0[:, None], bx0[None, :]),
-                 0, None)
-    ih = np.clip(np.minimum(ay1[:, None], by1[None, :]) - np.maximum(ay0[:, None], by0[None, :]),
-                 0, None)
-    inter = iw * ih
-    union = (a[:, 2] * a[:, 3])[:, None] + (b[:, 2] * b[:, 3])[None, :] - inter
     with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(union > 0, inter / np.where(union > 0, union, 1.0), np.nan)
+        return _iou(tuple(e[:, None] for e in _extents(a)),
+                    tuple(e[None, :] for e in _extents(b)))
 
 
 def euclidean_matrix(a, b):
@@ -309,9 +319,7 @@ def _iou_pairs(g, h, max_d, where):
     with np.errstate(over="ignore", invalid="ignore"):
         ext = []
         for x in (g, h):
-            x0, y0 = x[:, 0], x[:, 1]
-            x1, y1 = x0 + x[:, 2], y0 + x[:, 3]  # the same float operations as iou_matrix
-            area = x[:, 2] * x[:, 3]
+            x0, y0, x1, y1, area = _extents(x)  # the same float operations as iou_matrix
             ok = np.isfinite(x0) & np.isfinite(y0) & np.isfinite(x1) & np.isfinite(y1) & \
                 np.isfinite(area) & (x1 > x0) & (y1 > y0)
             k = np.flatnonzero(ok)
@@ -336,10 +344,10 @@ def _iou_pairs(g, h, max_d, where):
     (c0, p0), (c1, p1) = plan(0), plan(1)
     axis = 0 if c0 <= c1 else 1
     ob, lo1, n1, oa, lo2, n2 = p0 if axis == 0 else p1
-    _, gx0, gy0, gx1, gy1, garea = ext[0]
-    _, hx0, hy0, hx1, hy1, harea = ext[1]
+    (_, *ge), (_, *he) = ext  # extents (x0, y0, x1, y1, area) of the valid boxes
     # the other axis overlaps too (strictly) before the IoU is computed
-    oth = ((gy0, gy1), (hy0, hy1)) if axis == 0 else ((gx0, gx1), (hx0, hx1))
+    o = 1 - axis
+    oth = ((ge[o], ge[o + 2]), (he[o], he[o + 2]))
     parts, total = [], 0
 
     def emit(ia, ib):
@@ -348,12 +356,7 @@ def _iou_pairs(g, h, max_d, where):
         ov = np.maximum(ga0[ia], hb0[ib]) < np.minimum(ga1[ia], hb1[ib])
         ia, ib = ia[ov], ib[ov]
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            iw = np.clip(np.minimum(gx1[ia], hx1[ib]) - np.maximum(gx0[ia], hx0[ib]), 0, None)
-            ih = np.clip(np.minimum(gy1[ia], hy1[ib]) - np.maximum(gy0[ia], hy0[ib]), 0, None)
-            inter = iw * ih
-            union = garea[ia] + harea[ib] - inter
-            iou = np.where(union > 0, inter / np.where(union > 0, union, 1.0), np.nan)
-            d = 1.0 - iou
+            d = 1.0 - _iou(tuple(e[ia] for e in ge), tuple(e[ib] for e in he))
             keep = np.isfinite(d) & (d <= max_d)
         total += int(keep.sum())
         if total > MAX_PAIRS_PER_FRAME:
@@ -419,13 +422,7 @@ def _pair_distances(kind, g, h):
     :func:`iou_matrix` (as ``1 - IoU``) or :func:`euclidean_matrix` (bit-identical)."""
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
         if kind == "iou":
-            iw = np.clip(np.minimum(g[:, 0] + g[:, 2], h[:, 0] + h[:, 2])
-                         - np.maximum(g[:, 0], h[:, 0]), 0, None)
-            ih = np.clip(np.minimum(g[:, 1] + g[:, 3], h[:, 1] + h[:, 3])
-                         - np.maximum(g[:, 1], h[:, 1]), 0, None)
-            inter = iw * ih
-            union = g[:, 2] * g[:, 3] + h[:, 2] * h[:, 3] - inter
-            return 1.0 - np.where(union > 0, inter / np.where(union > 0, union, 1.0), np.nan)
+            return 1.0 - _iou(_extents(g), _extents(h))
         d = g - h
         return np.sqrt(np.sum(d * d, axis=-1))
 
