@@ -748,8 +748,8 @@ def _sweep_batched(jax, jnp, np_, eng, stacked, xj, n_sets, n_in, dtype_name, re
     if hasattr(fuzzy, "make_sweep"):
         fns["make_sweep"] = fuzzy.make_sweep(eng)
         if jax.default_backend() != "cpu" and n_sets * n_in > SWEEP_GPU_CHUNK:
-            # the H100 batch path ran 6.8e8/s in lax.map steps of 1e6 rows against 9.9e7/s
-            # for 1e7 rows at once (docs/benchmarks.md): the sweep in steps of that width too
+            # the H100 grid batch path ran 3.6e8/s on 1e6 rows at once against 9.9e7/s on
+            # 1e7 rows at once (docs/benchmarks.md): the sweep in steps of 1e6 columns too
             fns[f"make_sweep, chunk {SWEEP_GPU_CHUNK:.0e}"] = fuzzy.make_sweep(
                 eng, chunk=SWEEP_GPU_CHUNK)
     params0 = jax.tree.map(lambda a: a[0], stacked)

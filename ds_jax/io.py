@@ -9,6 +9,6 @@ it, so a run killed at any point leaves the old file or the new one, never half 
     io.atomic_savefig(fig, out / "curve.png", dpi=120)
 """
 
-from ._util import atomic_json, atomic_savefig, atomic_text, json_default
+from ._util import atomic_json, atomic_savefig, atomic_text
 
-__all__ = ["atomic_json", "atomic_savefig", "atomic_text", "json_default"]
+__all__ = ["atomic_json", "atomic_savefig", "atomic_text"]
