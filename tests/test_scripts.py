@@ -148,3 +148,58 @@ def test_fleet_batch_reuses_the_study_chunks(tiny_run, tmp_path, monkeypatch):
         ok = sum(r["reached_goal"] and r["collisions"] == 0 and not r["diverged"] for r in recs)
         assert doc[v]["summary"]["success"][0] == pytest.approx(ok / len(recs))
     assert (out / "fleet_batch.png").stat().st_size > 0
+
+
+def test_fleet_blend_margins_by_hand():
+    margins = runpy.run_path(str(REPO / "sims/fleet_blend.py"), run_name="script")["margins"]
+    s = {"n": 100, "success": (0.97, 0, 0), "any_collision": (0.03, 0, 0),
+         "within_020": (0.75, 0, 0), "time_to_goal_s": (105.0, 103.04, 106.96)}
+    m = margins(s)
+    assert m[0] == pytest.approx(0.02 / np.sqrt(0.97 * 0.03 / 100))
+    assert m[1] == pytest.approx(-0.01 / np.sqrt(0.03 * 0.97 / 100))
+    assert m[2] == pytest.approx(-0.05 / np.sqrt(0.75 * 0.25 / 100))
+    assert m[3] == pytest.approx(5.0 / 1.0)  # the CI half-width 1.96 is 1.96 se
+    s["any_collision"] = (0.0, 0, 0)  # a rate of 0: the se of one event in n, not 0
+    assert margins(s)[1] == pytest.approx(0.02 / np.sqrt(1 / 100 / 100))
+
+
+def test_fleet_blend_chooses_and_exports(tmp_path, monkeypatch):
+    """The flights are replaced by records whose collisions fall with obstacle_radius and
+    whose time grows with α: the candidate that meets all four targets is chosen, and the
+    export reads back with its numbers."""
+    from ds_jax import fleet
+    from ds_jax.fleet import study
+
+    def fake_batch(folder, quick, variant, progress, n_courses, seed, settings):
+        _, cfg, _ = settings
+        bad = int(round(float(cfg.obstacle_radius) < 0.2)) * 10  # 10 % with a collision
+        t = 100.0 + 20.0 * float(cfg.leader_wait_m)
+        recs = [{"reached_goal": True, "collisions": int(i < bad), "diverged": False,
+                 "max_distance_deviation_m": 0.1, "time_to_goal_s": t + (i % 2)}
+                for i in range(n_courses)]
+        for r in recs:
+            for k in study.BATCH_FIELDS:
+                r.setdefault(k, 0)
+        return {"records": recs}
+
+    monkeypatch.setattr(study, "batch", fake_batch)
+    out = tmp_path / "fb"
+    v3 = REPO / "sims/runs/fleet_learn_v3_mjx_cpu"
+    main = _main("sims/fleet_blend.py")
+    assert main(["--out", str(out), "--b", str(v3), "--alphas", "0", "--courses", "100",
+                 "--config", "obstacle_radius=own,0.3", "--config",
+                 "leader_wait_m=0.25,0.5",
+                 "--seed", "2000000"]) == 0
+    doc = json.loads((out / "blend.json").read_text())
+    assert len(doc["candidates"]) == 4
+    assert doc["chosen"]["config"] == {"obstacle_radius": 0.3, "leader_wait_m": 0.25}
+    assert doc["chosen"]["targets_met"] == 4
+    _, cfg, _ = fleet.load_learned(out / "mjx")
+    assert float(cfg.obstacle_radius) == pytest.approx(0.3)
+    assert float(cfg.leader_wait_m) == pytest.approx(0.25)
+    _, cfg_a, _ = study.learned_params()
+    assert float(cfg.cube_half) == pytest.approx(float(cfg_a.cube_half))  # α = 0: A's
+    with pytest.raises(SystemExit, match="2021"):
+        main(["--out", str(out), "--b", str(v3), "--seed", "2021"])
+    with pytest.raises(SystemExit, match="obstacle_radius"):
+        main(["--out", str(out), "--b", str(v3), "--config", "obstacle_radius=0.9"])

@@ -159,7 +159,9 @@ from ._sim import (
 from ._sweep import AXES, SweepResult, apply_settings, grid_values, plot_heatmaps, sweep
 from ._tune import LossWeights, TuneResult, confirm, flight_loss, tune, tuned_settings
 from ._learn import (
+    CONFIG_BOUNDS,
     FITNESS_V1,
+    RESERVED_SEEDS,
     UNIVERSE_BOUNDS,
     FitnessTerms,
     FitnessWeights,
@@ -169,6 +171,7 @@ from ._learn import (
     fitness_terms,
     learn,
     learn_setup,
+    export_learned,
     load_learned,
     make_space,
     params_to_theta,

@@ -1186,7 +1186,7 @@ def _finish(out, lc, space, fcfg, state, history, settings, ev, rows, dtype, com
                                                    - learned["train"]["success"])
     summary["generalisation_gap"] = gap
     params, cfg = theta_to_params(space, jnp.asarray(theta, dtype))
-    export(out, params, cfg, fcfg, np.asarray(theta), space)
+    export_learned(out, params, cfg, fcfg, np.asarray(theta), space)
     atomic_json(out / "learn.json", {"settings": settings, "history": history,
                                      "summary": summary})
     return LearnResult(params, cfg, fcfg, np.asarray(theta), history, summary, out)
@@ -1207,7 +1207,8 @@ def _run_rows(ev, thetas, seeds, rows: int, dtype) -> RowResult:
                        for f in RowResult._fields))
 
 
-def export(out, params: FleetParams, cfg: FleetConfig, fcfg, theta=None, space=None):
+def export_learned(out, params: FleetParams, cfg: FleetConfig, fcfg, theta=None,
+                   space=None):
     """Writes ``out/engines/<engine>.fll`` (the eight engines with ``params``: the shipped
     structure and operators, so fuzzylite opens them; ds_jax flies them with
     ``inference="product"``) and ``out/config.json`` (``cfg``, ``fcfg`` and, if given, θ
@@ -1235,7 +1236,7 @@ def export(out, params: FleetParams, cfg: FleetConfig, fcfg, theta=None, space=N
 
 
 def load_learned(folder):
-    """``(params, cfg, fcfg)`` from a folder written by :func:`export` / :func:`learn`.
+    """``(params, cfg, fcfg)`` from a folder written by :func:`export_learned` / :func:`learn`.
 
     The engines are read with ``ds_jax.fuzzy.load_fll`` (their structure must match the
     shipped engines'); values are checked by ``check_params`` / ``check_config``.
@@ -1311,6 +1312,6 @@ def plot_learning_curve(history, path, title: str = ""):
 __all__ = ["CONFIG_BOUNDS", "FITNESS_V1", "UNIVERSE_BOUNDS", "FitnessTerms", "FitnessWeights",
            "LearnConfig", "LearnResult", "METHODS",
            "ParamSpace", "RESERVED_SEEDS", "RowResult", "STRATEGIES", "TEST_SEEDS",
-           "TRAIN_SEEDS", "VAL_SEEDS", "compiled_evaluator", "learn_setup", "export",
+           "TRAIN_SEEDS", "VAL_SEEDS", "compiled_evaluator", "learn_setup", "export_learned",
            "fitness_terms", "learn", "load_learned", "make_evaluator", "make_space",
            "params_to_theta", "plot_learning_curve", "split_seeds", "theta_to_params"]
