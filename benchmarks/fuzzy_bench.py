@@ -731,7 +731,7 @@ def _sweep(jax, jnp, np_, f, params, eng, model, X, sweep, dtype, dtype_name, ch
                    holder["y"])
 
 
-SWEEP_GPU_CHUNK = 10**6  # columns per make_sweep step of the extra GPU row
+SWEEP_GPU_CHUNKS = (250_000, 10**6, 2_500_000)  # columns per make_sweep step, extra GPU rows
 
 
 def _sweep_batched(jax, jnp, np_, eng, stacked, xj, n_sets, n_in, dtype_name, repeats, result,
@@ -747,11 +747,11 @@ def _sweep_batched(jax, jnp, np_, eng, stacked, xj, n_sets, n_in, dtype_name, re
     fns = {"vmap(make_batched_inference)": jax.jit(jax.vmap(g, in_axes=(0, None)))}
     if hasattr(fuzzy, "make_sweep"):
         fns["make_sweep"] = fuzzy.make_sweep(eng)
-        if jax.default_backend() != "cpu" and n_sets * n_in > SWEEP_GPU_CHUNK:
+        for c in SWEEP_GPU_CHUNKS if jax.default_backend() != "cpu" else ():
             # the H100 grid batch path ran 3.6e8/s on 1e6 rows at once against 9.9e7/s on
-            # 1e7 rows at once (docs/benchmarks.md): the sweep in steps of 1e6 columns too
-            fns[f"make_sweep, chunk {SWEEP_GPU_CHUNK:.0e}"] = fuzzy.make_sweep(
-                eng, chunk=SWEEP_GPU_CHUNK)
+            # 1e7 rows at once (docs/benchmarks.md): the sweep in steps of ~1e6 columns too
+            if n_sets * n_in > c:
+                fns[f"make_sweep, chunk {c:.2g}"] = fuzzy.make_sweep(eng, chunk=c)
     params0 = jax.tree.map(lambda a: a[0], stacked)
     x_all = jnp.tile(xj, (n_sets, 1))
     n = n_sets * n_in

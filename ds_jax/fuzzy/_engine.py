@@ -1014,6 +1014,7 @@ def _centroid_blocked(var: OutputVariable, op, chs, xs, nb):
         xs = jnp.concatenate([xs, jnp.zeros((pad,), xs.dtype)])
     ok = jnp.asarray(np.arange(nblk * g) < res)
     col = (g,) + (1,) * nb
+    on_cpu = jax.default_backend() == "cpu"
 
     def body(k, carry):
         num, den = carry
@@ -1025,7 +1026,11 @@ def _centroid_blocked(var: OutputVariable, op, chs, xs, nb):
             agg = _fold(jnp.maximum, [impl(t[j].reshape(col), w[j][None]) for j in range(n)])
         if pad:
             agg = jnp.where(jax.lax.dynamic_slice_in_dim(ok, k * g, g).reshape(col), agg, 0.0)
-        # both sums over the block's points as one (2, g) x (g, *batch) product
+        if not on_cpu:
+            # a reduction fusion: the block's aggregate never goes to memory (as the
+            # product's operand it did: the H100/H200 sweep was bandwidth-bound)
+            return num + jnp.sum(agg * x, axis=0), den + jnp.sum(agg, axis=0)
+        # on CPU both sums over the block's points as one (2, g) x (g, *batch) product
         xo = jnp.stack([x.reshape(g), jnp.ones((g,), x.dtype)])
         nd = jnp.tensordot(xo, agg, axes=1, precision=jax.lax.Precision.HIGHEST)
         return num + nd[0], den + nd[1]
