@@ -731,7 +731,8 @@ def _sweep(jax, jnp, np_, f, params, eng, model, X, sweep, dtype, dtype_name, ch
                    holder["y"])
 
 
-SWEEP_GPU_CHUNKS = (250_000, 10**6, 2_500_000)  # columns per make_sweep step, extra GPU rows
+SWEEP_GPU_CHUNKS = (250_000, 2_500_000, 0)  # columns per make_sweep step, extra GPU rows
+# (the plain make_sweep row is its GPU default, 1e6 columns; 0: every column at once)
 
 
 def _sweep_batched(jax, jnp, np_, eng, stacked, xj, n_sets, n_in, dtype_name, repeats, result,
@@ -751,7 +752,8 @@ def _sweep_batched(jax, jnp, np_, eng, stacked, xj, n_sets, n_in, dtype_name, re
             # the H100 grid batch path ran 3.6e8/s on 1e6 rows at once against 9.9e7/s on
             # 1e7 rows at once (docs/benchmarks.md): the sweep in steps of ~1e6 columns too
             if n_sets * n_in > c:
-                fns[f"make_sweep, chunk {c:.2g}"] = fuzzy.make_sweep(eng, chunk=c)
+                fns[f"make_sweep, chunk {c:.2g}" if c else "make_sweep, unchunked"] = \
+                    fuzzy.make_sweep(eng, chunk=c)
     params0 = jax.tree.map(lambda a: a[0], stacked)
     x_all = jnp.tile(xj, (n_sets, 1))
     n = n_sets * n_in

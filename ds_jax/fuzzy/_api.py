@@ -521,6 +521,7 @@ def _sweep_fn(structure: Structure, chunk: int, spec=None):
 
 
 SWEEP_CHUNK = 32768  # columns (sets x inputs) per step of make_sweep on CPU
+SWEEP_CHUNK_GPU = 10**6  # the same elsewhere (H200: 3.4e8/s at 1e6, 2.7e8/s all at once)
 
 
 def make_sweep(engine: Engine, centroid: str = "grid", chunk: int | None = None):
@@ -540,7 +541,7 @@ def make_sweep(engine: Engine, centroid: str = "grid", chunk: int | None = None)
         centroid: ``"grid"`` or ``"levels"``, as in :func:`make_inference`.
         chunk: columns per step; None: ``SWEEP_CHUNK`` on CPU (bench80, 1,000 sets x 1,000
             inputs: 95 % of the batch path's rate, docs/benchmarks.md ``fuzzy_bench:sweep``),
-            everything at once elsewhere.
+            ``SWEEP_CHUNK_GPU`` elsewhere (``fuzzy_bench:sweep-gpu``).
 
     Example:
         >>> s = make_sweep(eng)                                         # doctest: +SKIP
@@ -548,7 +549,7 @@ def make_sweep(engine: Engine, centroid: str = "grid", chunk: int | None = None)
     """
     _check_engine(engine)
     if chunk is None:
-        chunk = SWEEP_CHUNK if jax.default_backend() == "cpu" else 0
+        chunk = SWEEP_CHUNK if jax.default_backend() == "cpu" else SWEEP_CHUNK_GPU
     if isinstance(chunk, bool) or not isinstance(chunk, int | np.integer) or chunk < 0:
         raise ValueError(f"chunk must be a non-negative int (0: no chunking) or None, "
                          f"got {chunk!r}")

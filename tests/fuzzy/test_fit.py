@@ -103,6 +103,32 @@ def test_sweep_vmaps_the_batch_minor_function(dimmer):
         fuzzy.make_sweep(dimmer)(stacked._replace(weights=(np.ones((2, 3)),)), xs)
 
 
+def test_sweep_off_cpu_sums_by_reduction(dimmer, monkeypatch):
+    """Off CPU the batch-minor grid Centroid sums its blocks with a reduction instead of a
+    (2, g) x (g, batch) product: traced here with the backend reported as "gpu", the
+    program has no dot_general and gives evaluate's values."""
+    from ds_jax.fuzzy import _api
+
+    space = fuzzy.param_space(dimmer)
+    thetas = np.random.default_rng(4).uniform(-0.03, 0.03, (3, space.size))
+    stacked = jax.vmap(space.to_params)(jnp.asarray(thetas))
+    xs = np.linspace(0.05, 0.95, 7)[:, None]
+    on_cpu = str(jax.make_jaxpr(fuzzy.make_sweep(dimmer, chunk=14))(stacked, xs))
+    _api._sweep_fn.cache_clear()
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    try:
+        sweep = fuzzy.make_sweep(dimmer, chunk=14)
+        off_cpu = str(jax.make_jaxpr(sweep)(stacked, xs))
+        got = np.asarray(sweep(stacked, xs))
+    finally:
+        monkeypatch.undo()
+        _api._sweep_fn.cache_clear()
+    assert "dot_general" in on_cpu and "dot_general" not in off_cpu
+    for k, th in enumerate(thetas):
+        want = fuzzy.evaluate(dimmer.replace(params=space.to_params(th)), xs)
+        np.testing.assert_allclose(got[k], want, atol=1e-12)
+
+
 def test_fpeaks_hybrid_fit_beats_matlab(tmp_path):
     """fpeaks.fll: MATLAB's ANFIS model of peaks, grid RMSE 0.274 on 41 x 41 in [-3, 3]^2;
     from its shape parameters perturbed by +-25 %, a short hybrid fit beats it."""
