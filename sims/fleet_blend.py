@@ -15,7 +15,8 @@ a GPU, the quick kinematic batch on a CPU) on ``--courses`` courses of ``--seed`
 seed must not be one the study or the CLI evaluates with (2021, 0, 90210). The choice:
 most of the four 1,024-course targets met (success ≥ 95 %, flights with a collision
 ≤ 2 %, within 0.20 m ≥ 80 %, mean time to goal ≤ 110 s); ties broken by the largest
-worst margin in standard errors (binomial for the rates, the mean's for the time). The
+worst margin in standard errors (binomial for the rates, the mean's for the time), then
+by the order of the candidates (α as given, the values as given: the first wins). The
 chosen candidate is exported to ``OUT/mjx`` (``fleet.learn``'s export format), every
 candidate's summary to ``OUT/blend.json``; ``study.batch``'s chunk cache makes a rerun go on.
 
@@ -83,12 +84,12 @@ def margins(summary: dict) -> list[float]:
     out = []
     for key, target, how in TARGETS:
         v = summary[key]
-        if key == "time_to_goal_s":
-            mean, lo, hi = v
-            if mean is None:
+        if key == "time_to_goal_s":  # study.mean_ci: (mean, 95 % half width, n)
+            mean, half, _ = v
+            if mean is None or not math.isfinite(mean):
                 out.append(-math.inf)
                 continue
-            se = max((hi - lo) / (2 * 1.96), 1e-9)
+            se = max(half / 1.96, 1e-9) if math.isfinite(half) else 1e-9
         else:
             mean = v[0]
             se = max(math.sqrt(max(mean * (1 - mean), 1.0 / n) / n), 1e-9)

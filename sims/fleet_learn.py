@@ -9,19 +9,26 @@ on from the last finished generation or the last cached batch chunk):
 * ``mjx`` — the same into ``OUT/mjx``, in MJX physics, from the kinematic stage's export
   (without one: from ``--base-dir`` or ``--base``; ``--mjx-generations 0``: skipped);
 * ``evaluate`` — the result (the last stage's export), ``tuned`` and ``design`` on the fleet
-  study's random courses (seed 2021; 1,024 MJX courses with the full SR4000 on a GPU, the
-  quick kinematic batch on a CPU) and on the thesis course from 8 jittered starts (MJX,
-  full SR4000), written to ``OUT/evaluate.json``.
+  study's random courses (``--eval-seed``, default the study's 2021; 1,024 MJX courses with
+  the full SR4000 on a GPU, the quick kinematic batch on a CPU) and, unless
+  ``--skip-starts``, the result and ``tuned`` on the thesis course from 8 jittered starts
+  (MJX, full SR4000), written to ``OUT/evaluate.json``.
 
 ``--budget-s`` stops a learning stage cleanly after the generation that passes it (exit 0;
 rerun to go on): for device calls with a time limit.
 
 The runs made with it (docs/fleet.md, "Second run" and "Third run"; each folder's README
 names its command, machine and time): ``sims/runs/fleet_learn_v2_cpu`` (kinematic, 2-core CPU,
-33 min; shipped as ``learned``) and ``sims/runs/fleet_learn_v3_mjx_cpu`` (MJX from the second,
-2-core CPU, 39 min); both evaluated on the study's 1,024 MJX courses on an H100 with::
+33 min) and ``sims/runs/fleet_learn_v3_mjx_cpu`` (MJX from the second, 2-core CPU, 39 min);
+both evaluated on the study's 1,024 MJX courses on an H100 with::
 
     python sims/fleet_learn.py --out DIR --stages evaluate --skip-starts   # export in DIR/mjx
+
+The shipped ``learned`` (``sims/runs/fleet_blend_v4_h200``) is the second with the leader's
+formation feedback chosen on validation courses by ``sims/fleet_blend.py``, which writes its
+choice to ``DIR/mjx`` for the same evaluate stage. The CPU checks of issue 19::
+
+    python sims/fleet_learn.py --out DIR --stages evaluate --eval-courses 32 --eval-seed 90210
 
 A device-sized run from the shipped variant (not made yet)::
 
@@ -74,6 +81,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--mjx-rays", default="44x36", help="MJX stage's sensor rays NHxNV")
     p.add_argument("--mjx-points", type=int, default=16)
     p.add_argument("--mjx-n-face", type=int, default=2)
+    p.add_argument("--eval-seed", type=int, default=2021,
+                   help="seed of the evaluation's random courses (default: the study's "
+                        "%(default)s; 90210 with --eval-courses 32 on a CPU: issue 19's quick "
+                        "batch)")
     p.add_argument("--eval-courses", type=int, default=None,
                    help="random courses of the evaluation (default: the study's, 1,024 on "
                         "a GPU, 16 on a CPU)")
@@ -129,18 +140,19 @@ def _learn_stage(fleet, folder, lc, setup, base, budget_s, t0, finish=False) -> 
     return True
 
 
-def _evaluate(fleet, study, out, result_dir, quick, n_courses, starts=True):
+def _evaluate(fleet, study, out, result_dir, quick, n_courses, starts=True, seed=2021):
     import jax
 
     from ds_jax import io
 
     learned = fleet.load_learned(result_dir)
-    doc = {"result": str(result_dir), "device": str(jax.devices()[0]), "batch": {},
+    doc = {"result": str(result_dir), "device": str(jax.devices()[0]), "seed": seed, "batch": {},
            "starts": {}}
     cache = out / "evaluate_cache"
     for v in ("learned", "tuned", "design"):
         t0 = time.perf_counter()
         bt = study.batch(cache, quick=quick, variant=v, progress=False, n_courses=n_courses,
+                         seed=seed,
                          settings=learned if v == "learned" else None)
         doc["batch"][v] = {"summary": study.batch_summary(bt["records"]),
                            "wall_s": bt["wall_s"], "call_s": time.perf_counter() - t0,
@@ -150,7 +162,7 @@ def _evaluate(fleet, study, out, result_dir, quick, n_courses, starts=True):
               f"{s['any_collision'][0]:.3f} within 0.20 m {s['within_020'][0]:.3f} time "
               f"{s['time_to_goal_s'][0]:.1f} s ({bt['wall_s']:.1f} s)", flush=True)
         io.atomic_json(out / "evaluate.json", doc)
-    if starts and not quick:
+    if starts:
         for v in ("learned", "tuned"):
             st = study.thesis_starts(variant=v, settings=learned if v == "learned" else None)
             dev = [r["max_distance_deviation_m"] for r in st["records"]]
@@ -239,7 +251,8 @@ def main(argv=None) -> int:
         if result is None:
             result = out / ("mjx" if (out / "mjx" / "config.json").exists() else "kinematic")
         _evaluate(fleet, study, out, result, args.quick or jax.default_backend() != "gpu",
-                  args.eval_courses or (2 if args.quick else None), not args.skip_starts)
+                  args.eval_courses or (2 if args.quick else None),
+                  not (args.skip_starts or args.quick), args.eval_seed)
     print(f"done in {time.perf_counter() - t0:.0f} s", flush=True)
     return 0
 

@@ -153,12 +153,14 @@ def test_fleet_batch_reuses_the_study_chunks(tiny_run, tmp_path, monkeypatch):
 def test_fleet_blend_margins_by_hand():
     margins = runpy.run_path(str(REPO / "sims/fleet_blend.py"), run_name="script")["margins"]
     s = {"n": 100, "success": (0.97, 0, 0), "any_collision": (0.03, 0, 0),
-         "within_020": (0.75, 0, 0), "time_to_goal_s": (105.0, 103.04, 106.96)}
+         "within_020": (0.75, 0, 0), "time_to_goal_s": (105.0, 1.96, 100)}  # mean_ci
     m = margins(s)
     assert m[0] == pytest.approx(0.02 / np.sqrt(0.97 * 0.03 / 100))
     assert m[1] == pytest.approx(-0.01 / np.sqrt(0.03 * 0.97 / 100))
     assert m[2] == pytest.approx(-0.05 / np.sqrt(0.75 * 0.25 / 100))
-    assert m[3] == pytest.approx(5.0 / 1.0)  # the CI half-width 1.96 is 1.96 se
+    assert m[3] == pytest.approx(5.0 / 1.0)  # the 95 % half width 1.96 is 1.96 se
+    s["time_to_goal_s"] = (float("nan"), float("nan"), 0)  # no flight reached the goal
+    assert margins(s)[3] == -np.inf
     s["any_collision"] = (0.0, 0, 0)  # a rate of 0: the se of one event in n, not 0
     assert margins(s)[1] == pytest.approx(0.02 / np.sqrt(1 / 100 / 100))
 

@@ -261,7 +261,10 @@ def learned_params():
     :func:`~ds_jax.fleet.load_learned` (float64 leaves under ``jax_enable_x64``, else
     float32).
 
-    Since 2026-12-24 (second run): ``sims/runs/fleet_learn_v2_cpu``, kinematic SNES on the
+    Since 2026-12-24 (fourth variant): ``sims/runs/fleet_blend_v4_h200``, the engines and
+    settings of the second run with ``FleetConfig.leader_wait_m = 0.12`` m, chosen by
+    ``sims/fleet_blend.py`` on 256 validation courses in MJX (an H200). The second run
+    (``sims/runs/fleet_learn_v2_cpu``): kinematic SNES on the
     2-core CPU (P = C = V = 8, 20 generations, ``FitnessWeights()``) from the first learned
     variant with the leader's vx universe at [0, 0.55] m/s (``sims/fleet_learn.py
     --base learned --leader-speed 0.55``), the mean of generation 15. The first learned

@@ -23,7 +23,7 @@ from ds_jax.fleet._sim import FlightSetup
 from ds_jax.fuzzy import load_fll
 
 PKG = pathlib.Path(fleet.__file__).resolve().parent / "learned"
-RUN = pathlib.Path(__file__).resolve().parents[2] / "sims" / "runs" / "fleet_learn_v2_cpu"
+RUN = pathlib.Path(__file__).resolve().parents[2] / "sims" / "runs" / "fleet_blend_v4_h200"
 LEARNED = fleet.learned_params()
 # a 2 s kinematic flight, omniscient sensing, 6 Pv vectors (compiles in seconds on a CPU)
 TINY = FlightSetup(mode="kinematic", dt=0.01, substeps=5, horizon_s=2.0, n_face=1,
