@@ -84,7 +84,7 @@ def margins(summary: dict) -> list[float]:
     out = []
     for key, target, how in TARGETS:
         v = summary[key]
-        if key == "time_to_goal_s":  # study.mean_ci: (mean, 95 % half width, n)
+        if key == "time_to_goal_s":  # ds_jax.stats.mean_ci: (mean, 95 % half width, n)
             mean, half, _ = v
             if mean is None or not math.isfinite(mean):
                 out.append(-math.inf)

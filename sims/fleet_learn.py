@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import pathlib
 import sys
 import time
@@ -51,6 +52,17 @@ import time
 
 class _Budget(Exception):
     pass
+
+
+def _nonneg(text: str) -> float:
+    """argparse type of the fitness weights: a finite number >= 0 (as FitnessWeights)."""
+    try:
+        v = float(text)
+    except ValueError:
+        v = math.nan
+    if not (math.isfinite(v) and v >= 0):
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
+    return v
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -96,9 +108,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--finish-on-budget", action="store_true",
                    help="when --budget-s stops a learning stage, export what it has and go on "
                         "to the next stage")
-    p.add_argument("--time-weight", type=float, default=None, metavar="X",
+    p.add_argument("--time-weight", type=_nonneg, default=None, metavar="X",
                    help="fitness weight of the time to goal (default: FitnessWeights().time)")
-    p.add_argument("--margin-m", type=float, default=None, metavar="M",
+    p.add_argument("--margin-m", type=_nonneg, default=None, metavar="M",
                    help="deviation threshold of the fitness's margin term, m (default: "
                         "FitnessWeights().margin_m)")
     p.add_argument("--seed", type=int, default=0)

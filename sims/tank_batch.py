@@ -43,8 +43,8 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 
 def _mean_ci(v) -> tuple[float, float]:
-    """Mean and normal 95 % half width (``fleet.study.mean_ci``)."""
-    from ds_jax.fleet.study import mean_ci
+    """Mean and normal 95 % half width (``ds_jax.stats.mean_ci``)."""
+    from ds_jax.stats import mean_ci
 
     m, h, _ = mean_ci(v)
     return m, h

@@ -205,3 +205,13 @@ def test_fleet_blend_chooses_and_exports(tmp_path, monkeypatch):
         main(["--out", str(out), "--b", str(v3), "--seed", "2021"])
     with pytest.raises(SystemExit, match="obstacle_radius"):
         main(["--out", str(out), "--b", str(v3), "--config", "obstacle_radius=0.9"])
+
+
+@pytest.mark.parametrize("flag, value", [("--time-weight", "-5"), ("--margin-m", "nan")])
+def test_fleet_learn_rejects_bad_fitness_weights(flag, value, tmp_path, capsys):
+    main = _main("sims/fleet_learn.py")
+    with pytest.raises(SystemExit) as e:
+        main(["--out", str(tmp_path / "run"), flag, value])
+    assert e.value.code == 2
+    assert f"argument {flag}: expected a finite number >= 0" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()

@@ -26,7 +26,6 @@ chunk by chunk):
 
 from __future__ import annotations
 
-import math
 import pathlib
 import time
 
@@ -34,6 +33,7 @@ import numpy as np
 
 from .._util import atomic_savefig, atomic_savez
 from .._util import cached_json as _cached
+from ..stats import mean_ci, wilson  # noqa: F401 - study.wilson / study.mean_ci
 
 #: The thesis's result (ch.4 §IV): no collision; worker–leader distances within 20 cm.
 THESIS = {"max_deviation_m": 0.20, "collisions": 0}
@@ -525,26 +525,6 @@ def _record(md: dict, i: int) -> dict:
 
 
 # ----------------------------------------------------------------------------- stats
-
-
-def wilson(k: int, n: int, z: float = 1.96):
-    """95 % Wilson score interval of a rate k/n: ``(rate, lo, hi)``."""
-    if n == 0:
-        return float("nan"), float("nan"), float("nan")
-    p = k / n
-    den = 1 + z * z / n
-    mid = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return p, max(0.0, mid - half), min(1.0, mid + half)
-
-
-def mean_ci(v, z: float = 1.96):
-    """Mean and normal-approximation 95 % half width of finite values: ``(mean, half, n)``."""
-    v = np.asarray([x for x in v if x is not None and np.isfinite(x)], float)
-    if v.size == 0:
-        return float("nan"), float("nan"), 0
-    h = z * v.std(ddof=1) / math.sqrt(v.size) if v.size > 1 else float("nan")
-    return float(v.mean()), float(h), int(v.size)
 
 
 def batch_summary(records) -> dict:

@@ -39,6 +39,7 @@ import numpy as np
 
 from .._util import atomic_savefig
 from .._util import cached_json as _cached
+from ..stats import mean_interval
 
 #: Thesis numbers (ch.5 §4 Table 2 and Accuracy and Precision; ch.6 §III-C, §IV Table II).
 THESIS = {
@@ -299,17 +300,6 @@ def common_velocity_error(a: dict, b: dict) -> tuple[float, float, int]:
             len(common))
 
 
-def mean_ci(v, z: float = 1.96):
-    """Mean and the normal-approximation 95 % interval (NaNs dropped)."""
-    v = np.asarray(v, float)
-    v = v[np.isfinite(v)]
-    if v.size == 0:
-        return (float("nan"),) * 3
-    m = float(v.mean())
-    h = z * float(v.std(ddof=1)) / math.sqrt(v.size) if v.size > 1 else float("nan")
-    return m, m - h, m + h
-
-
 def _fmt(mci, digits=3, unit=""):
     m, lo, hi = mci
     if not math.isfinite(m):
@@ -514,7 +504,7 @@ def summarise(scenes) -> dict:
     out = {}
     for key in scenes[0]:
         runs = [s[key] for s in scenes]
-        out[key] = {q: mean_ci([r.get(q, float("nan")) for r in runs]) for q in
+        out[key] = {q: mean_interval([r.get(q, float("nan")) for r in runs]) for q in
                     ("mota", "idf1", "hota3d", "deta3d", "assa3d", "vel_err",
                      "vel_err_common", "no_velocity_pct", "tokens_per_s")}
         out[key]["anticipation"] = [a for r in runs for a in r["anticipation"]]
@@ -524,7 +514,7 @@ def summarise(scenes) -> dict:
             d = [s[f"kalman_{comp}"].get(q, float("nan"))
                  - s[f"syntax_{comp}"].get(q, float("nan")) for s in scenes]
             d = [x for x in d if math.isfinite(x)]
-            out[f"diff_{comp}_{q}"] = mean_ci(d)
+            out[f"diff_{comp}_{q}"] = mean_interval(d)
     return out
 
 
@@ -675,7 +665,7 @@ def spatial_study(outdir, quick: bool = False, progress: bool = True):
                   f"{trip(r['d_real'])} ({trip(th[2])}) | {trip(r['robot_speed'])} | "
                   f"{trip(r['object_speed'])} |")
     md += ["", "![office top view](spatial/office_top_view.png)", ""]
-    lin, ang = mean_ci(odo["linear"]), mean_ci(odo["angular"])
+    lin, ang = mean_interval(odo["linear"]), mean_interval(odo["angular"])
     md.append(f"Visual odometry ({len(odo['linear'])} frame pairs): |Δv| {_fmt(lin, 3)} m/s, "
               f"|Δω| {_fmt(ang, 3)} rad/s.")
     hz = {k: 1.0 / rates[k]["median_s"] for k in ("tiny", "full")}

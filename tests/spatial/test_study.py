@@ -9,7 +9,8 @@ import re
 
 import pytest
 
-from ds_jax.spatial.study import THESIS, mean_ci, spatial_study
+from ds_jax.spatial.study import THESIS, spatial_study
+from ds_jax.stats import mean_interval
 from tests.conftest import tiny_spatial_settings
 
 
@@ -73,8 +74,8 @@ def test_cache_reused(study, monkeypatch):
     assert {f: f.stat().st_mtime_ns for f in files} == stamps
 
 
-def test_mean_ci_against_closed_form():
-    m, _lo, hi = mean_ci([1.0, 2.0, 3.0, float("nan")])
+def test_mean_interval_against_closed_form():
+    m, _lo, hi = mean_interval([1.0, 2.0, 3.0, float("nan")])
     assert m == pytest.approx(2.0)
     assert hi - m == pytest.approx(1.96 * 1.0 / math.sqrt(3))
     assert THESIS["table2"][3][0] == 26
