@@ -749,8 +749,7 @@ def _sweep_batched(jax, jnp, np_, eng, stacked, xj, n_sets, n_in, dtype_name, re
     if hasattr(fuzzy, "make_sweep"):
         fns["make_sweep"] = fuzzy.make_sweep(eng)
         for c in SWEEP_GPU_CHUNKS if jax.default_backend() != "cpu" else ():
-            # the H100 grid batch path ran 3.6e8/s on 1e6 rows at once against 9.9e7/s on
-            # 1e7 rows at once (docs/benchmarks.md): the sweep in steps of ~1e6 columns too
+            # the default's neighbours: smaller and larger steps, and every column at once
             if n_sets * n_in > c:
                 fns[f"make_sweep, chunk {c:.2g}" if c else "make_sweep, unchunked"] = \
                     fuzzy.make_sweep(eng, chunk=c)

@@ -79,7 +79,9 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def margins(summary: dict) -> list[float]:
-    """Each target's margin in standard errors (positive: met)."""
+    """Each target's margin in standard errors (positive: met). A rate's standard error is
+    ``sqrt(max(p(1 - p), 1/n) / n)``: a rate of 0 or 1 counts as uncertain as one event in
+    n, not as certain."""
     n = summary["n"]
     out = []
     for key, target, how in TARGETS:
@@ -140,10 +142,10 @@ def main(argv=None) -> int:
            "physics": "kinematic (quick batch)" if quick else "mjx", "candidates": []}
     best = None
     for alpha in args.alphas:
+        params, cfg_alpha = fleet.theta_to_params(space, alpha * np.asarray(theta_b))
         for combo in itertools.product(*grid.values()):
-            params, cfg = fleet.theta_to_params(space, alpha * np.asarray(theta_b))
-            cfg = cfg._replace(**{f: getattr(cfg, f) * 0 + v
-                                  for f, v in zip(grid, combo) if v is not None})
+            cfg = cfg_alpha._replace(**{f: getattr(cfg_alpha, f) * 0 + v
+                                        for f, v in zip(grid, combo) if v is not None})
             t0 = time.perf_counter()
             bt = study.batch(out / "cache", quick=quick, variant="learned", progress=False,
                              n_courses=args.courses, seed=args.seed,

@@ -33,7 +33,7 @@ import numpy as np
 
 from .._util import atomic_savefig, atomic_savez
 from .._util import cached_json as _cached
-from ..stats import mean_ci, wilson  # noqa: F401 - study.wilson / study.mean_ci
+from ..stats import mean_ci, wilson
 
 #: The thesis's result (ch.4 §IV): no collision; worker–leader distances within 20 cm.
 THESIS = {"max_deviation_m": 0.20, "collisions": 0}

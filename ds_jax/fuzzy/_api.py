@@ -521,7 +521,7 @@ def _sweep_fn(structure: Structure, chunk: int, spec=None):
 
 
 SWEEP_CHUNK = 32768  # columns (sets x inputs) per step of make_sweep on CPU
-SWEEP_CHUNK_GPU = 10**6  # the same elsewhere (H200: 3.4e8/s at 1e6, 2.7e8/s all at once)
+SWEEP_CHUNK_GPU = 10**6  # the same elsewhere (H100: 3.3e8/s at 1e6, 2.3e8/s all at once)
 
 
 def make_sweep(engine: Engine, centroid: str = "grid", chunk: int | None = None):
