@@ -78,6 +78,9 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=None, help="markdown file (default: "
                     "docs/benchmarks.md unless --quick)")
     ap.add_argument("--json", type=Path, default=None, help="also write the rows as JSON")
+    ap.add_argument("--skip-es-kinematic", action="store_true",
+                    help="leave out the kinematic ES row (to fit the rest into one device "
+                         "call where that row was measured before)")
     args = ap.parse_args(argv)
     import jax
 
@@ -103,8 +106,8 @@ def main(argv=None) -> int:
                      "flights per call": b, "flights/s": r["flights_per_s"],
                      "ratio to raw": 1.0, "compile": r["first_s"] - r["s"]})
         print(rows[-1], flush=True)
-    for name, setup, (pp, cc, vv, g) in (("kinematic", kin, sizes["es_kin"]),
-                                         ("MJX", mjx, sizes["es_mjx"])):
+    es = (("kinematic", kin, sizes["es_kin"]), ("MJX", mjx, sizes["es_mjx"]))
+    for name, setup, (pp, cc, vv, g) in es[args.skip_es_kinematic:]:
         r = _learn(fleet, setup, lc._replace(population=pp, courses=cc, val_courses=vv,
                                              generations=g))
         rows.append({"what": f"ES, SNES ({name})", "setup": _setup_text(setup),
