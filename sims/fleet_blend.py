@@ -7,8 +7,10 @@ Candidates: with A and B two exports (``fleet.load_learned`` folders), the space
 ``fleet.theta_to_params(space, α·θ_B)`` (α = 0: A, α = 1: B) with the scalar
 ``FleetConfig`` fields given by ``--config FIELD=V1,V2,...`` set to one of their values
 (``own``: the blend's own; every combination of α and the values is a candidate; each value
-inside the field's ``fleet.CONFIG_BOUNDS`` box). Vertices move linearly and are sorted per
-term, configuration numbers stay in their boxes: every candidate is a valid controller.
+inside the field's ``fleet.CONFIG_BOUNDS`` box), and each ``--sp-memory`` value (the
+closed loop's ``FlightSetup.sp_memory``, default A's own). Vertices move linearly and are
+sorted per term, configuration numbers stay in their boxes: every candidate is a valid
+controller.
 
 Each candidate flies ``study.batch`` (the fleet study's flights: MJX with the full SR4000 on
 a GPU, the quick kinematic batch on a CPU) on ``--courses`` courses of ``--seed``; the
@@ -16,7 +18,8 @@ seed must not be one the study or the CLI evaluates with (2021, 0, 90210). The c
 most of the four 1,024-course targets met (success ≥ 95 %, flights with a collision
 ≤ 2 %, within 0.20 m ≥ 80 %, mean time to goal ≤ 110 s); ties broken by the largest
 worst margin in standard errors (binomial for the rates, the mean's for the time), then
-by the order of the candidates (α as given, the values as given: the first wins). The
+by the order of the candidates (α, then the values, then ``--sp-memory`` as given: the
+first wins). The
 chosen candidate is exported to ``OUT/mjx`` (``fleet.learn``'s export format), every
 candidate's summary to ``OUT/blend.json``; ``study.batch``'s chunk cache makes a rerun go on.
 
@@ -59,6 +62,18 @@ def _floats(text: str, what: str, own: bool = False) -> list[float | None]:
     return vals
 
 
+def _ints(text: str) -> list[int]:
+    """Comma-separated integers >= 0 (``--sp-memory``)."""
+    try:
+        vals = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        vals = []
+    if not vals or min(vals) < 0:
+        raise argparse.ArgumentTypeError(f"--sp-memory: expected comma-separated integers "
+                                         f">= 0, got {text!r}")
+    return vals
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -72,6 +87,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--config", action="append", default=[], metavar="FIELD=V1,V2",
                    help="values of a scalar FleetConfig field ('own': the blend's); "
                         "repeatable (default: none)")
+    p.add_argument("--sp-memory", type=_ints, default=None, metavar="M1,M2",
+                   help="FlightSetup.sp_memory values (default: A's own)")
     p.add_argument("--seed", type=int, default=2_000_000,
                    help="validation seed of study.batch (default: %(default)s)")
     p.add_argument("--courses", type=int, default=256, help="validation courses (default: 256)")
@@ -131,6 +148,7 @@ def main(argv=None) -> int:
         grid[field] = vals
 
     a = fleet.load_learned(args.a) if args.a else study.learned_params()
+    sp_memories = args.sp_memory or [fleet.learned_sp_memory(args.a or study.LEARNED_DIR)]
     b = fleet.load_learned(args.b)
     space = fleet.make_space(a[0], a[1])
     theta_b = fleet.params_to_theta(space, b[0], b[1])
@@ -143,22 +161,23 @@ def main(argv=None) -> int:
     best = None
     for alpha in args.alphas:
         params, cfg_alpha = fleet.theta_to_params(space, alpha * np.asarray(theta_b))
-        for combo in itertools.product(*grid.values()):
+        for *combo, sp_memory in itertools.product(*grid.values(), sp_memories):
             cfg = cfg_alpha._replace(**{f: getattr(cfg_alpha, f) * 0 + v
                                         for f, v in zip(grid, combo) if v is not None})
             t0 = time.perf_counter()
             bt = study.batch(out / "cache", quick=quick, variant="learned", progress=False,
                              n_courses=args.courses, seed=args.seed,
-                             settings=(params, cfg, a[2]))
+                             settings=(params, cfg, a[2]), sp_memory=sp_memory)
             s = study.batch_summary(bt["records"])
             m = margins(s)
             met = sum(v >= 0 for v in m)
             row = {"alpha": alpha, "config": {f: float(getattr(cfg, f)) for f in grid},
-                   "summary": s, "margins_se": m, "targets_met": met,
+                   "sp_memory": sp_memory, "summary": s, "margins_se": m, "targets_met": met,
                    "call_s": time.perf_counter() - t0}
             doc["candidates"].append(row)
             print(f"alpha {alpha:.2f} " + " ".join(f"{f} {v:.3g}" for f, v in
-                                                 row["config"].items()) + ": success "
+                                                 row["config"].items())
+                  + f" sp_memory {sp_memory}: success "
                   f"{s['success'][0]:.3f} collision {s['any_collision'][0]:.3f} within "
                   f"{s['within_020'][0]:.3f} time {s['time_to_goal_s'][0]:.1f} s; "
                   f"{met}/4 met, worst margin {min(m):+.2f} se ({row['call_s']:.0f} s)",
@@ -167,11 +186,13 @@ def main(argv=None) -> int:
                 best = (met, min(m), row, params, cfg)
             io.atomic_json(out / "blend.json", doc)
     met, worst, row, params, cfg = best
-    doc["chosen"] = {"alpha": row["alpha"], "config": row["config"], "targets_met": met,
+    doc["chosen"] = {"alpha": row["alpha"], "config": row["config"],
+                     "sp_memory": row["sp_memory"], "targets_met": met,
                      "worst_margin_se": worst}
-    fleet.export_learned(out / "mjx", params, cfg, a[2])
+    fleet.export_learned(out / "mjx", params, cfg, a[2], sp_memory=row["sp_memory"])
     io.atomic_json(out / "blend.json", doc)
-    print(f"chosen: alpha {row['alpha']} {row['config']} ({met}/4 targets met on "
+    print(f"chosen: alpha {row['alpha']} {row['config']} sp_memory {row['sp_memory']} "
+          f"({met}/4 targets met on "
           f"validation) -> {out / 'mjx'}", flush=True)
     return 0
 

@@ -158,14 +158,16 @@ def _evaluate(fleet, study, out, result_dir, quick, n_courses, starts=True, seed
     from ds_jax import io
 
     learned = fleet.load_learned(result_dir)
-    doc = {"result": str(result_dir), "device": str(jax.devices()[0]), "seed": seed, "batch": {},
+    sp_memory = fleet.learned_sp_memory(result_dir)
+    doc = {"result": str(result_dir), "sp_memory": sp_memory, "device": str(jax.devices()[0]),
+           "seed": seed, "batch": {},
            "starts": {}}
     cache = out / "evaluate_cache"
     for v in ("learned", "tuned", "design"):
         t0 = time.perf_counter()
         bt = study.batch(cache, quick=quick, variant=v, progress=False, n_courses=n_courses,
-                         seed=seed,
-                         settings=learned if v == "learned" else None)
+                         seed=seed, settings=learned if v == "learned" else None,
+                         sp_memory=sp_memory if v == "learned" else 0)
         doc["batch"][v] = {"summary": study.batch_summary(bt["records"]),
                            "wall_s": bt["wall_s"], "call_s": time.perf_counter() - t0,
                            "physics": bt["physics"], "setup": bt["setup"]}
@@ -176,7 +178,8 @@ def _evaluate(fleet, study, out, result_dir, quick, n_courses, starts=True, seed
         io.atomic_json(out / "evaluate.json", doc)
     if starts:
         for v in ("learned", "tuned"):
-            st = study.thesis_starts(variant=v, settings=learned if v == "learned" else None)
+            st = study.thesis_starts(variant=v, settings=learned if v == "learned" else None,
+                                     sp_memory=sp_memory if v == "learned" else 0)
             dev = [r["max_distance_deviation_m"] for r in st["records"]]
             col = [r["collisions"] for r in st["records"]]
             doc["starts"][v] = {"records": st["records"], "wall_s": st["wall_s"],

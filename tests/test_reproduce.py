@@ -262,9 +262,11 @@ def _tiny_fleet(monkeypatch):
 
     tiny = FlightSetup(mode="kinematic", dt=0.01, substeps=5, horizon_s=2.0, n_face=1,
                        sensing="omniscient")
-    monkeypatch.setattr(study, "thesis_setup", lambda: tiny)
+    monkeypatch.setattr(study, "thesis_setup",
+                        lambda sp_memory=0: tiny._replace(sp_memory=sp_memory))
     monkeypatch.setattr(study, "batch_setup",
-                        lambda quick, gpu, variant="design": tiny._replace(log_positions=False))
+                        lambda quick, gpu, variant="design", sp_memory=None:
+                        tiny._replace(log_positions=False))
     orig = study.batch
     monkeypatch.setattr(study, "batch", lambda folder, quick, variant="design", progress=True:
                         orig(folder, quick, variant, False, n_courses=2, chunk=2))

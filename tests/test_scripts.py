@@ -172,7 +172,10 @@ def test_fleet_blend_chooses_and_exports(tmp_path, monkeypatch):
     from ds_jax import fleet
     from ds_jax.fleet import study
 
-    def fake_batch(folder, quick, variant, progress, n_courses, seed, settings):
+    flown_maps = []
+
+    def fake_batch(folder, quick, variant, progress, n_courses, seed, settings, sp_memory):
+        flown_maps.append(sp_memory)
         _, cfg, _ = settings
         bad = int(round(float(cfg.obstacle_radius) < 0.2)) * 10  # 10 % with a collision
         t = 100.0 + 20.0 * float(cfg.leader_wait_m)
@@ -198,6 +201,9 @@ def test_fleet_blend_chooses_and_exports(tmp_path, monkeypatch):
     assert doc["chosen"]["targets_met"] == 4
     _, cfg, _ = fleet.load_learned(out / "mjx")
     assert float(cfg.obstacle_radius) == pytest.approx(0.3)
+    # no --sp-memory: every candidate flies A's own map (A: the shipped variant), exported
+    assert flown_maps == [study.variant_sp_memory("learned")] * 4
+    assert fleet.learned_sp_memory(out / "mjx") == study.variant_sp_memory("learned")
     assert float(cfg.leader_wait_m) == pytest.approx(0.25)
     _, cfg_a, _ = study.learned_params()
     assert float(cfg.cube_half) == pytest.approx(float(cfg_a.cube_half))  # α = 0: A's

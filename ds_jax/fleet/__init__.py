@@ -172,6 +172,7 @@ from ._learn import (
     fitness_terms,
     learn,
     learn_setup,
+    learned_sp_memory,
     load_learned,
     make_space,
     params_to_theta,

@@ -5,7 +5,8 @@
     ds-jax fleet fly --course thesis|random --seed S --mode mjx|kinematic --out DIR
                      [--variant tuned|design|learned] [--horizon S (260)]
                      [--sensing sr4000|omniscient]
-                     [--rays NHxNV] [--points M] [--n-face F] [--dt S] [--substeps K]
+                     [--rays NHxNV] [--points M] [--sp-memory M] [--n-face F] [--dt S]
+                     [--substeps K]
     ds-jax fleet sweep --out DIR --axis NAME=V1,V2,... [--axis ...] [--courses B]
                        [--seed S] [--mode kinematic|mjx] [--horizon S] [...]
     ds-jax fleet batch --out DIR [--courses B (1024)] [--chunk K] [--seed S]
@@ -34,6 +35,7 @@ from .._util import (
     atomic_savez,
     atomic_text,
     json_default,
+    nonneg_int,
     output_lock,
     positive_float,
     positive_int,
@@ -80,6 +82,10 @@ def _setup_args(p: argparse.ArgumentParser, mode_default: str, horizon: float,
     p.add_argument("--points", type=positive_int, default=32, metavar="M",
                    help="nearest cloud points given to the controllers (default: "
                         "%(default)s)")
+    p.add_argument("--sp-memory", type=nonneg_int, default=None, metavar="M",
+                   help="obstacle points remembered for self-preservation "
+                        "(FlightSetup.sp_memory; default: the variant's, "
+                        "fleet.study.variant_sp_memory)")
     p.add_argument("--n-face", type=positive_int, default=8, metavar="F",
                    help="self-preservation vectors per cube-face side (6 F^2 vectors; "
                         "default: %(default)s)")
@@ -170,13 +176,17 @@ def _setup(args):
     """The validated :class:`~ds_jax.fleet._sim.FlightSetup` of the flags (ValueError for
     bad values or a horizon whose log would not fit in memory, before anything is written
     or allocated)."""
+    from . import study
     from ._sensing import SR4000
     from ._sim import FlightSetup, check_setup
 
     nh, nv = args.rays
+    sp_memory = (study.variant_sp_memory(args.variant) if args.sp_memory is None
+                 else args.sp_memory)
     return check_setup(FlightSetup(
         mode=args.mode, horizon_s=float(args.horizon), sensing=args.sensing,
         sensor=SR4000._replace(n_h=nh, n_v=nv), n_points=args.points, n_face=args.n_face,
+        sp_memory=sp_memory,
         dt=float(args.dt), substeps=args.substeps,
         log_positions=getattr(args, "fleet_handler", None) is cmd_fly))
 

@@ -242,7 +242,8 @@ def leader_wait_gain(cfg: FleetConfig, pos):
 
 def _fleet_commands(params, cfg, fleet, goal, obstacles, mask, inference, switch, order,
                     n_face, formation_obstacle=None, formation_valid=None,
-                    deviation_prev=None, deviation_max_step=None):
+                    deviation_prev=None, deviation_max_step=None, sp_obstacles=None,
+                    sp_mask=None):
     n = fleet.pos.shape[0]
     leader = jax.tree.map(lambda x: x[0], fleet)
     workers = jax.tree.map(lambda x: x[1:], fleet)
@@ -262,18 +263,32 @@ def _fleet_commands(params, cfg, fleet, goal, obstacles, mask, inference, switch
         params, cfg, workers, slots, leader.rpy[2], inference)
     lcmd = lcmd * leader_wait_gain(cfg, fleet.pos)
     nominal = jnp.concatenate([lcmd[None, :], wcmd], axis=0)  # (N, 4)
-    # 4. self-preservation (§III-C) of every drone against the others and the obstacles
-    nb = jnp.concatenate([fleet.pos, obstacles], axis=0)  # (N + K, 3)
-    k = obstacles.shape[0]
+    # 4. self-preservation (§III-C) of every drone against the others and the obstacle
+    # points: the leader's cloud, or for the workers the points the caller passes
     dt = fleet.pos.dtype
-    radii = jnp.concatenate([jnp.full((n,), cfg.body_radius, dt),
-                             jnp.full((k,), cfg.obstacle_radius, dt)])
 
-    def sp(i, drone, cmd):
-        m = jnp.concatenate([jnp.arange(n) != i, mask])
+    def sp(i, drone, cmd, points, valid):
+        nb = jnp.concatenate([fleet.pos, points], axis=0)  # (N + K, 3)
+        radii = jnp.concatenate([jnp.full((n,), cfg.body_radius, dt),
+                                 jnp.full((points.shape[0],), cfg.obstacle_radius, dt)])
+        m = jnp.concatenate([jnp.arange(n) != i, valid])
         return _self_preservation(params, cfg, drone, cmd, nb, radii, m, inference, n_face)
 
-    spinfo = jax.vmap(sp)(jnp.arange(n), fleet, nominal)
+    every = jax.vmap(sp, in_axes=(0, 0, 0, None, None))
+    if sp_obstacles is None:
+        spinfo = every(jnp.arange(n), fleet, nominal, obstacles, mask)
+    else:
+        spl = sp(0, leader, nominal[0], obstacles, mask)
+        spw = jax.vmap(sp)(jnp.arange(1, n), workers, nominal[1:], sp_obstacles, sp_mask)
+        width = n + max(obstacles.shape[0], sp_obstacles.shape[1])
+
+        def join(a, b):  # per-neighbour fields padded to one width
+            if a.ndim and a.shape[-1] != b.shape[-1] and b.ndim == 2:
+                a = jnp.pad(a, (0, width - a.shape[0]))
+                b = jnp.pad(b, ((0, 0), (0, width - b.shape[1])))
+            return jnp.concatenate([a[None], b], axis=0)
+
+        spinfo = jax.tree.map(join, spl, spw)
     cmd = jax.vmap(clip_command, in_axes=(None, 0))(cfg, nominal + spinfo.correction)
     return cmd, FleetInfo(linfo, finfo, winfo, spinfo, nominal, obstacle, valid)
 
@@ -281,8 +296,9 @@ def _fleet_commands(params, cfg, fleet, goal, obstacles, mask, inference, switch
 @functools.partial(jax.jit, static_argnames=("inference", "switch", "order", "n_face"))
 def fleet_commands_core(params: FleetParams, cfg: FleetConfig, fleet: DroneObs, goal,
                         obstacles, mask, formation_obstacle=None, formation_valid=None,
-                        deviation_prev=None, deviation_max_step=None, *,
-                        inference="product", switch="hard", order="thesis", n_face=8):
+                        deviation_prev=None, deviation_max_step=None, sp_obstacles=None,
+                        sp_mask=None, *, inference="product", switch="hard", order="thesis",
+                        n_face=8):
     """Jitted :func:`fleet_commands` without input checks (vmap it over fleets).
 
     ``formation_obstacle (3,)`` world m / ``formation_valid ()`` bool (both or neither):
@@ -293,10 +309,14 @@ def fleet_commands_core(params: FleetParams, cfg: FleetConfig, fleet: DroneObs, 
     (δyaw, δpitch) applied in the previous call; the new ones move at most
     ``deviation_max_step`` from them (the closed loop's rate limit,
     ``FlightConfig.deviation_rate_dps``). ``info.formation.dyaw/dpitch`` are the applied
-    angles."""
+    angles. ``sp_obstacles (W, M, 3)`` world m / ``sp_mask (W, M)`` bool (both or
+    neither): each worker's obstacle points for its self-preservation instead of
+    ``obstacles`` (the closed loop passes its map's, ``FlightSetup.sp_memory``); the
+    leader's always sees ``obstacles``. ``info.self_preservation.forces/inside`` are then padded to
+    N + max(K, M) columns."""
     return _fleet_commands(params, cfg, fleet, goal, obstacles, mask, inference, switch,
                            order, n_face, formation_obstacle, formation_valid,
-                           deviation_prev, deviation_max_step)
+                           deviation_prev, deviation_max_step, sp_obstacles, sp_mask)
 
 
 # ---------------------------------------------------------------------------- public

@@ -1208,11 +1208,14 @@ def _run_rows(ev, thetas, seeds, rows: int, dtype) -> RowResult:
 
 
 def export_learned(out, params: FleetParams, cfg: FleetConfig, fcfg, theta=None,
-                   space=None):
+                   space=None, sp_memory: int = 0):
     """Writes ``out/engines/<engine>.fll`` (the eight engines with ``params``: the shipped
     structure and operators, so fuzzylite opens them; ds_jax flies them with
-    ``inference="product"``) and ``out/config.json`` (``cfg``, ``fcfg`` and, if given, θ
-    with its labels). Atomic writes."""
+    ``inference="product"``) and ``out/config.json`` (``cfg``, ``fcfg``, if given θ with
+    its labels, and a nonzero ``sp_memory``: the ``FlightSetup.sp_memory`` the variant flies
+    with, read back by :func:`learned_sp_memory`). Atomic writes."""
+    if not isinstance(sp_memory, int) or isinstance(sp_memory, bool) or sp_memory < 0:
+        raise ValueError(f"sp_memory: expected an int >= 0, got {sp_memory!r}")
     from .._util import atomic_json, atomic_write
     from ..fuzzy import write_fll
 
@@ -1228,6 +1231,8 @@ def export_learned(out, params: FleetParams, cfg: FleetConfig, fcfg, theta=None,
                            cfg._asdict().items()},
            "FlightConfig": {k: float(v) for k, v in fcfg._asdict().items()},
            "engines": {f: f"engines/{n}.fll" for f, n in ENGINES.items()}}
+    if sp_memory:
+        doc["FlightSetup"] = {"sp_memory": sp_memory}
     if theta is not None and space is not None:
         doc["theta"] = dict(zip(space.labels, np.asarray(theta, float).tolist()))
         doc["config_bounds"] = {f: [float(space.config_lo[j]), float(space.config_hi[j])]
@@ -1264,6 +1269,16 @@ def load_learned(folder):
     except (KeyError, TypeError) as e:
         raise ValueError(f"{folder}/config.json: missing or malformed field ({e})") from None
     return params, check_config(cfg), check_flight_config(fcfg)
+
+
+def learned_sp_memory(folder) -> int:
+    """The ``FlightSetup.sp_memory`` an exported variant flies with (its ``config.json``'s
+    ``FlightSetup`` block; 0 when it has none, as every export before 2026-12-24)."""
+    path = pathlib.Path(folder) / "config.json"
+    v = json.loads(path.read_text()).get("FlightSetup", {}).get("sp_memory", 0)
+    if not isinstance(v, int) or isinstance(v, bool) or v < 0:
+        raise ValueError(f"{path}: FlightSetup.sp_memory: expected an int >= 0, got {v!r}")
+    return v
 
 
 # --------------------------------------------------------------------------- figure

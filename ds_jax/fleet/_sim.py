@@ -47,8 +47,30 @@ after it was last the current nearest point (0 by default: the literal loop;
 0.6 m column). The FIS's own δe sets fade it
 out as the leader moves away (``SoFar`` from 2.7 m gives no deviation), so the memory only
 keeps the rotation while the back line passes the obstacle. The leader's own control
-(position / avoidance switch) and the self-preservation system use the current scan only.
-``memory_s = 0`` is the thesis's literal loop.
+(position / avoidance switch) uses the current scan only. ``memory_s = 0`` is the thesis's
+literal loop.
+
+**Obstacle map of the workers' self-preservation** (``FlightSetup.sp_memory``; ours). By
+default (0, the thesis) every drone's self-preservation sees the leader's current cloud,
+the ``n_points`` scan points nearest to the *leader*: an obstacle beside a worker 1.5 m away
+is crowded out by nearer ones, and one the leader has flown past is out of its forward
+view while the workers behind still have to pass it. With ``sp_memory = S > 0`` the fleet
+keeps a map of the leader's scans in world coordinates (the obstacles do not move): a
+spatial hash table of S slots over cubic cells of ``sp_map_cell`` m (slot of cell (i, j,
+k): the low 10 bits of i, j and k packed into 30 bits, through MurmurHash3's 32-bit
+finaliser (a bijection, so cells of a 1024-cell cube never share a hash), ``mod S``), each slot
+holding the last point seen in a cell that hashes to it. Every period each ray hit of the
+scan (the exact closest points with ``sensing="omniscient"``) is written to its slot (of
+the hits of one period that share a slot the last ray wins, so the result does not depend
+on the order of the writes); a worker's self-preservation then sees the ``n_points``
+points nearest to it among the cells within ``sp_map_reach`` cells of its own (a slot
+counts for a cell only if its point lies in that cell: another cell's point that
+overwrote it is not mistaken for this one). ``sp_map_reach · sp_map_cell`` should cover
+``cfg.cube_half + cfg.obstacle_radius``, the farthest a point can be and still meet the
+security cube. The leader's self-preservation (and its control, the safe-mode test and
+the deviation FIS) still sees the current cloud. A worker's self-preservation does the
+same work per period as without the map; the map adds the writes of every ray and
+``(2 · reach + 1)³`` lookups per worker.
 
 **Metrics** (:class:`FlightMetrics`, from every control period unless said otherwise):
 
@@ -154,6 +176,11 @@ class FlightSetup(NamedTuple):
         sensor: :class:`~ds_jax.fleet.SensorSpec` (default SR4000 176 × 144, 69° × 56°,
             10 m; decimate for batches, e.g. ``SR4000._replace(n_h=44, n_v=36)``).
         n_points: m, cloud points passed to the controllers (the nearest m; ``sr4000``).
+        sp_memory: slots S of the workers' obstacle map (module docstring; ours). 0
+            (default) = the thesis: self-preservation sees the current cloud only.
+        sp_map_cell: cell size of that map, m (0.25).
+        sp_map_reach: cells each way a worker looks up in the map (3: 7³ cells, 0.75 m at
+            0.25 m cells).
         inference, switch, order, n_face: static options of ``fleet_commands_core``.
         floor: the model has the z = 0 ground plane.
         log_positions: keep the (S, N, 3) positions in the log (off for big batches).
@@ -172,6 +199,9 @@ class FlightSetup(NamedTuple):
     sensing: str = "sr4000"
     sensor: SensorSpec = SR4000
     n_points: int = 32
+    sp_memory: int = 0
+    sp_map_cell: float = 0.25
+    sp_map_reach: int = 3
     inference: str = "product"
     switch: str = "hard"
     order: str = "thesis"
@@ -328,6 +358,8 @@ class _Carry(NamedTuple):
     mem_point: jax.Array  # (3,) m, world: the deviation FIS's remembered obstacle point
     mem_left: jax.Array  # () s left on the obstacle memory
     dev_angles: jax.Array  # (2,) deg, (δyaw, δpitch) applied in the previous period
+    sp_points: jax.Array  # (S, 3) m, world: the workers' obstacle map (module docstring)
+    sp_valid: jax.Array  # (S,) bool
 
 
 def _deviation_step(cfg, transition_s, period, since, prev_safe, safe, pos):
@@ -407,25 +439,72 @@ def _start_state(setup: FlightSetup, key, cfg, course, fcfg, dtype):
                       clearance_obstacle=far, diverged=jnp.zeros((), bool))
 
 
+def _map_slot(cell, slots: int):
+    """Slot of integer cells ``cell (..., 3)`` in a table of ``slots`` (module docstring)."""
+    c = cell.astype(jnp.uint32) & jnp.uint32(1023)
+    h = c[..., 0] | (c[..., 1] << 10) | (c[..., 2] << 20)
+    for shift, mul in ((16, 0x85EBCA6B), (13, 0xC2B2AE35)):  # MurmurHash3's finaliser
+        h = (h ^ (h >> shift)) * jnp.uint32(mul)
+    h = h ^ (h >> 16)
+    return (h % jnp.uint32(slots)).astype(jnp.int32)
+
+
+def _map_cell(points, size: float):
+    return jnp.floor(points / size).astype(jnp.int32)
+
+
+def _map_write(table, valid, points, hit, size: float):
+    """The map ``(table (S, 3), valid (S,))`` after writing the points ``(R, 3)`` where
+    ``hit (R,)``: each slot takes the last of its hits (a scatter-max of the ray index,
+    independent of the order of the writes)."""
+    slots = table.shape[0]
+    slot = _map_slot(_map_cell(points, size), slots)
+    ray = jnp.where(hit, jnp.arange(1, points.shape[0] + 1, dtype=jnp.int32), 0)
+    win = jnp.zeros((slots,), jnp.int32).at[slot].max(ray)
+    new = win > 0
+    table = jnp.where(new[:, None], points[jnp.maximum(win - 1, 0)], table)
+    return table, valid | new
+
+
+def _map_near(table, valid, pos, m: int, size: float, reach: int):
+    """The ``m`` map points nearest to ``pos (3,)`` among the cells within ``reach`` cells
+    of its own: ``(points (m, 3), mask (m,))``."""
+    r = np.arange(-reach, reach + 1)
+    off = np.stack(np.meshgrid(r, r, r, indexing="ij"), axis=-1).reshape(-1, 3)
+    cells = _map_cell(pos, size)[None, :] + jnp.asarray(off, jnp.int32)
+    slot = _map_slot(cells, table.shape[0])
+    pts = table[slot]
+    ok = valid[slot] & jnp.all(_map_cell(pts, size) == cells, axis=-1)
+    d2 = jnp.where(ok, jnp.sum((pts - pos[None, :]) ** 2, axis=-1), jnp.inf)
+    _, idx = jax.lax.top_k(-d2, min(m, off.shape[0]))
+    return jnp.where(ok[idx, None], pts[idx], 0.0), ok[idx]
+
+
 def _build_core(setup: FlightSetup, step):
     period = setup.period
     n, w = setup.n_drones, setup.n_drones - 1
     ppl, n_logs = setup.periods_per_log, setup.n_logs
 
     def sense(pos, quat, obstacles, cfg):
+        """The leader's cloud ``(pts, mask)`` and, with ``sp_memory``, the points to write
+        to the workers' map ``(pts, hit)`` (module docstring)."""
         if setup.sensing == "omniscient":
             q, dist = closest_points(pos, obstacles)
-            return q, obstacles.mask & (dist <= 10.0)
+            m = obstacles.mask & (dist <= 10.0)
+            return q, m, q, m
         scan, _ = sense_core(setup.sensor, pos, quat, obstacles, cfg.safe_distance,
                              cfg.safe_lateral_min)
-        return nearest_cloud_points(scan, pos, setup.n_points)
+        pts, mask = nearest_cloud_points(scan, pos, setup.n_points)
+        if not setup.sp_memory:
+            return pts, mask, None, None
+        return pts, mask, scan.points.reshape(-1, 3), scan.hit.reshape(-1)
 
     def period_step(params, cfg, course, fcfg, low, carry: _Carry):
         s = carry.state
         pos, rpy, vel = observe(s)
         drones = DroneObs(pos, rpy, vel)
         leader = DroneObs(pos[0], rpy[0], vel[0])
-        pts, mask = sense(pos[0], s.quat[0], course.obstacles, cfg)
+        pts, mask, new_pts, new_hit = sense(pos[0], s.quat[0], course.obstacles, cfg)
         # safe-mode latch (module docstring): the §III-D.2 test restarts the hold timer
         detected = safe_mode(cfg, leader, pts, mask)
         hold = jnp.where(detected, fcfg.hold_s, jnp.maximum(carry.hold - period, 0.0))
@@ -440,9 +519,17 @@ def _build_core(setup: FlightSetup, step):
         f_valid = seen | alive
         mem_left = jnp.where(use_now, fcfg.memory_s, jnp.maximum(carry.mem_left - period,
                                                                  0.0))
+        if setup.sp_memory:
+            size = setup.sp_map_cell
+            sp_points, sp_valid = _map_write(carry.sp_points, carry.sp_valid, new_pts,
+                                             new_hit, size)
+            sp = jax.vmap(_map_near, in_axes=(None, None, 0, None, None, None))(
+                sp_points, sp_valid, pos[1:], setup.n_points, size, setup.sp_map_reach)
+        else:
+            sp_points, sp_valid, sp = carry.sp_points, carry.sp_valid, (None, None)
         cmd, info = fleet_commands_core(
             params, _latched_cfg(cfg, latched), drones, course.goal, pts, mask,
-            f_point, f_valid, carry.dev_angles, fcfg.deviation_rate_dps * period,
+            f_point, f_valid, carry.dev_angles, fcfg.deviation_rate_dps * period, *sp,
             inference=setup.inference, switch=setup.switch,
             order=setup.order, n_face=setup.n_face)
         new = step.core(s, cmd, course.obstacles, low)
@@ -474,7 +561,8 @@ def _build_core(setup: FlightSetup, step):
                                   s.time, carry.first_avoid),
             excluded_time=carry.excluded_time + period * transition,
             mem_point=f_point, mem_left=mem_left,
-            dev_angles=jnp.stack([info.formation.dyaw, info.formation.dpitch]))
+            dev_angles=jnp.stack([info.formation.dyaw, info.formation.dpitch]),
+            sp_points=sp_points, sp_valid=sp_valid)
         out = (info.leader.switch, detected, transition, dev, new.hit_drone,
                new.hit_obstacle, new.hit_floor, new.clearance_drone, new.clearance_obstacle,
                info.self_preservation.active)
@@ -493,7 +581,9 @@ def _build_core(setup: FlightSetup, step):
                        jnp.zeros((), bool), fz, fz, i0, i0, i0, jnp.zeros((w,), dtype),
                        jnp.zeros((w,), dtype), jnp.zeros((), bool),
                        jnp.asarray(jnp.inf, dtype), big, big, z, z,
-                       jnp.asarray(jnp.inf, dtype), z, s0.pos[0], z, jnp.zeros((2,), dtype))
+                       jnp.asarray(jnp.inf, dtype), z, s0.pos[0], z, jnp.zeros((2,), dtype),
+                       jnp.zeros((setup.sp_memory, 3), dtype),
+                       jnp.zeros((setup.sp_memory,), bool))
 
         def sample(carry, _):
             def inner(c, _):
@@ -575,16 +665,21 @@ def check_setup(setup) -> FlightSetup:
         raise ValueError(f"setup.order: expected one of {ORDERS}, got {setup.order!r}")
     cube_points(setup.n_face)
     check_spec(setup.sensor)
-    for name in ("n_drones", "capacity", "substeps", "n_points"):
+    for name in ("n_drones", "capacity", "substeps", "n_points", "sp_memory",
+                 "sp_map_reach"):
         v = getattr(setup, name)
-        if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1:
-            raise ValueError(f"setup.{name}: expected an int >= 1, got {v!r}")
+        low = 0 if name in ("sp_memory", "sp_map_reach") else 1
+        if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < low:
+            raise ValueError(f"setup.{name}: expected an int >= {low}, got {v!r}")
     if setup.n_drones < 2:
         raise ValueError(f"setup.n_drones: expected >= 2 (a leader and workers), got "
                          f"{setup.n_drones}")
     if setup.n_points > setup.sensor.n_h * setup.sensor.n_v:
         raise ValueError(f"setup.n_points: expected <= the sensor's "
                          f"{setup.sensor.n_h * setup.sensor.n_v} rays, got {setup.n_points}")
+    v = setup.sp_map_cell
+    if not isinstance(v, (int, float, np.floating, np.integer)) or not np.isfinite(v) or v <= 0:
+        raise ValueError(f"setup.sp_map_cell: expected a finite number > 0 (m), got {v!r}")
     for name in ("dt", "horizon_s", "log_every_s"):
         v = getattr(setup, name)
         if not isinstance(v, (int, float, np.floating, np.integer)) or not np.isfinite(v) \
@@ -680,9 +775,10 @@ def check_memory(setup: FlightSetup, flights: int = 1, *, courses: int = 0, fiel
                  what: str = "flight") -> int:
     """Refuses a call whose log buffers would not fit, before anything is allocated.
 
-    The estimate is ``flights × log_bytes(setup, fields) + courses × course_bytes(setup)``:
-    the buffers that grow with the horizon and the batch (the per-period working memory of
-    sensing and physics is not counted). The limit is :func:`memory_budget`.
+    The estimate is ``flights × (log_bytes(setup, fields) + map bytes) + courses ×
+    course_bytes(setup)``: the buffers that grow with the horizon and the batch, and the
+    workers' obstacle map (``setup.sp_memory`` × 25 bytes per flight: a float64 point and a
+    flag per slot); the per-period working memory of sensing and physics is not counted. The limit is :func:`memory_budget`.
 
     Args:
         setup: the flight's :class:`FlightSetup`.
@@ -698,14 +794,16 @@ def check_memory(setup: FlightSetup, flights: int = 1, *, courses: int = 0, fiel
         ValueError: the estimate exceeds the budget (the message gives both and what to
             change: ``horizon_s``, ``log_every_s``, or fewer flights per call).
     """
-    need = int(flights) * log_bytes(setup, fields) + int(courses) * course_bytes(setup)
+    need = int(flights) * (log_bytes(setup, fields) + 25 * setup.sp_memory) \
+        + int(courses) * course_bytes(setup)
     budget = memory_budget()
     if need > budget:
         raise ValueError(
             f"{what}: {flights} flight(s) of horizon_s {setup.horizon_s:g} s "
             f"({setup.n_logs} log samples every {setup.log_every_s:g} s, {setup.n_drones} "
             f"drones){f' and {courses} courses' if courses else ''} need about {_gb(need)} "
-            f"of log buffers, more than the {_gb(budget)} allowed ({MEMORY_FRACTION:.0%} of "
+            f"of log buffers{' and obstacle maps' if setup.sp_memory else ''}, more than the "
+            f"{_gb(budget)} allowed ({MEMORY_FRACTION:.0%} of "
             f"this machine's memory); shorten the horizon, log less often or fly fewer "
             f"flights per call")
     return need

@@ -261,9 +261,12 @@ def learned_params():
     :func:`~ds_jax.fleet.load_learned` (float64 leaves under ``jax_enable_x64``, else
     float32).
 
-    Since 2026-12-24 (fourth variant): ``sims/runs/fleet_blend_v4_h200``, the engines and
-    settings of the second run with ``FleetConfig.leader_wait_m = 0.12`` m, chosen by
-    ``sims/fleet_blend.py`` on 256 validation courses in MJX (an H200). The second run
+    Since 2026-12-24 (fifth variant): ``sims/runs/fleet_map_v5_h100``, the fourth with
+    ``FleetConfig.cube_half = 0.45`` m and the workers' obstacle map
+    (``FlightSetup.sp_memory = 16384``, :func:`variant_sp_memory`), chosen by
+    ``sims/fleet_blend.py`` on 1,024 validation courses in MJX (an H100). The fourth
+    (``sims/runs/fleet_blend_v4_h200``): the engines and settings of the second run with
+    ``FleetConfig.leader_wait_m = 0.12`` m, chosen on 256 validation courses. The second run
     (``sims/runs/fleet_learn_v2_cpu``): kinematic SNES on the
     2-core CPU (P = C = V = 8, 20 generations, ``FitnessWeights()``) from the first learned
     variant with the leader's vx universe at [0, 0.55] m/s (``sims/fleet_learn.py
@@ -273,6 +276,17 @@ def learned_params():
     from ._learn import load_learned
 
     return load_learned(LEARNED_DIR)
+
+
+def variant_sp_memory(name: str) -> int:
+    """The ``FlightSetup.sp_memory`` a named variant flies with: the shipped ``learned``
+    variant's (:func:`~ds_jax.fleet.learned_sp_memory` of :data:`LEARNED_DIR`), 0 (the
+    thesis's self-preservation) for ``design`` and ``tuned``."""
+    from ._learn import learned_sp_memory
+
+    if name not in VARIANTS:
+        raise ValueError(f"variant: expected one of {', '.join(VARIANTS)}, got {name!r}")
+    return learned_sp_memory(LEARNED_DIR) if name == "learned" else 0
 
 
 def flight_settings(name: str, overrides: dict | None = None):
@@ -326,7 +340,7 @@ def fly_once(setup, course, variant: str = "design", seed: int = 0, overrides=No
     return metrics_dict(flight.metrics), log, first, c
 
 
-def thesis_setup():
+def thesis_setup(sp_memory: int = 0):
     from ._sensing import SR4000
     from ._sim import FlightSetup
 
@@ -335,14 +349,14 @@ def thesis_setup():
     # 88 x 72 sensor): the thesis's result is about its sensor, and the tuned flight takes
     # 33 s on the 2-core CPU (`ds-jax fleet fly`, compilation included). The same for the
     # quick and the full study, which therefore share these flights' caches.
-    return FlightSetup(mode="mjx", horizon_s=260.0, sensor=SR4000)
+    return FlightSetup(mode="mjx", horizon_s=260.0, sensor=SR4000, sp_memory=sp_memory)
 
 
 def thesis_flight(folder: pathlib.Path, variant: str) -> dict:
     """The Fig.14 course in MJX mode; writes the figures and the log (npz)."""
     from ._scene import thesis_course
 
-    setup = thesis_setup()
+    setup = thesis_setup(variant_sp_memory(variant))
     course = thesis_course(setup.capacity)
     metrics, log, first, cfg = fly_once(setup, course, variant)
     atomic_savez(folder / f"thesis_{variant}_log.npz", compressed=True, **log)
@@ -355,18 +369,21 @@ def thesis_flight(folder: pathlib.Path, variant: str) -> dict:
 
 
 def thesis_starts(n: int = 8, seed: int = 7, jitter: float = 0.1, variant: str = "tuned",
-                  settings=None) -> dict:
+                  settings=None, sp_memory: int | None = None) -> dict:
     """The Fig.14 course flown with a variant's settings (or explicit ``settings``, a
     ``(params, cfg, fcfg)`` triple) from ``n`` starts, each drone's start coordinates
     moved by ``jitter · U(-1, 1)`` m (keys ``split(key(seed), n)``), in one vmapped call:
-    one flight's maximum deviation is one sample, this is its distribution."""
+    one flight's maximum deviation is one sample, this is its distribution.
+    ``sp_memory``: ``FlightSetup.sp_memory`` (None: :func:`variant_sp_memory`)."""
     import jax
     import jax.numpy as jnp
 
     from ._scene import thesis_course
     from ._sim import cached_flight
 
-    setup = thesis_setup()._replace(log_positions=False)
+    if sp_memory is None:
+        sp_memory = variant_sp_memory(variant)
+    setup = thesis_setup(sp_memory)._replace(log_positions=False)
     course = thesis_course(setup.capacity)
     courses = jax.tree.map(lambda x: jnp.broadcast_to(x, (n, *jnp.shape(x))), course)
     p, c, f = flight_settings(variant) if settings is None else settings
@@ -402,6 +419,9 @@ def _figures_thesis(folder, variant, log, course, cfg):
 def _setup_dict(setup) -> dict:
     d = setup._asdict()
     d["sensor"] = dict(setup.sensor._asdict())
+    if not setup.sp_memory:  # the key of every cache written before the fields existed
+        for k in ("sp_memory", "sp_map_cell", "sp_map_reach"):
+            del d[k]
     return d
 
 
@@ -412,19 +432,28 @@ def _setup_dict(setup) -> dict:
 HORIZONS = {"design": (90.0, 60.0), "tuned": (180.0, 170.0), "learned": (180.0, 170.0)}
 
 
-def batch_setup(quick: bool, gpu: bool, variant: str = "design"):
+def batch_setup(quick: bool, gpu: bool, variant: str = "design",
+                sp_memory: int | None = None):
+    """The batch study's :class:`~ds_jax.fleet.FlightSetup`: MJX with the full SR4000 on a
+    GPU, else the kinematic model with a 44 × 36 sensor (``quick``: 16 cloud points, 24
+    self-preservation vectors). ``sp_memory`` None: the variant's
+    (:func:`variant_sp_memory`)."""
     from ._sensing import SR4000
     from ._sim import FlightSetup
 
     horizon = HORIZONS[variant][1 if quick and not gpu else 0]
+    if sp_memory is None:
+        sp_memory = variant_sp_memory(variant)
     if gpu:
-        return FlightSetup(mode="mjx", horizon_s=horizon, log_positions=False)
+        return FlightSetup(mode="mjx", horizon_s=horizon, log_positions=False,
+                           sp_memory=sp_memory)
     if quick:
         return FlightSetup(mode="kinematic", horizon_s=horizon, n_face=2, sensing="sr4000",
                            sensor=SR4000._replace(n_h=44, n_v=36), n_points=16,
-                           log_positions=False)
+                           log_positions=False, sp_memory=sp_memory)
     return FlightSetup(mode="kinematic", horizon_s=horizon, n_face=4,
-                       sensor=SR4000._replace(n_h=44, n_v=36), log_positions=False)
+                       sensor=SR4000._replace(n_h=44, n_v=36), log_positions=False,
+                       sp_memory=sp_memory)
 
 
 #: Keys of the per-flight batch records.
@@ -451,12 +480,15 @@ def settings_digest(settings) -> str:
 
 def batch(folder: pathlib.Path, quick: bool, variant: str = "design", progress=True,
           n_courses: int | None = None, chunk: int | None = None, seed: int = 2021,
-          settings=None) -> dict:
+          settings=None, sp_memory: int | None = None) -> dict:
     """B random courses × seeds (one vmapped program per chunk; chunks cached).
 
     ``settings``: an explicit ``(params, cfg, fcfg)`` (e.g. ``fleet.load_learned(DIR)`` of a
     learning run) flown instead of the variant's own; ``variant`` then gives the horizon
     and the cache's name, and the cache is keyed on the settings' numbers as well.
+    ``sp_memory``: ``FlightSetup.sp_memory`` (None: the variant's,
+    :func:`variant_sp_memory`; pass an export's :func:`~ds_jax.fleet.learned_sp_memory`
+    with its ``settings``).
     """
     import jax
 
@@ -464,7 +496,7 @@ def batch(folder: pathlib.Path, quick: bool, variant: str = "design", progress=T
     from ._sim import cached_flight, check_memory
 
     gpu = jax.default_backend() == "gpu"
-    setup = batch_setup(quick, gpu, variant)
+    setup = batch_setup(quick, gpu, variant, sp_memory)
     b = n_courses or (16 if quick else 1024)
     chunk = chunk or (b if gpu else min(b, 16 if quick else 64))
     check_memory(setup, chunk, courses=b, what=f"batch ({b} courses in chunks of {chunk})")
@@ -670,6 +702,8 @@ def fleet_study(outdir, quick: bool = False, progress: bool = True):
     learned = learned_params()
     s = {"setup": _setup_dict(thesis_setup()), "version": 3, "tuned": TUNED}
     sl = dict(s, learned=settings_digest(learned))  # a new shipped variant: fly again
+    if variant_sp_memory("learned"):
+        sl["sp_memory"] = variant_sp_memory("learned")
     runs = {}
     for variant in VARIANTS:
         if progress:

@@ -66,6 +66,11 @@ def test_check_memory_refuses_above_the_budget(monkeypatch):
         _sim.check_memory(s, 11, what="batch")
     with pytest.raises(ValueError, match="and 1 courses"):
         _sim.check_memory(s, 10, courses=1)
+    # the workers' obstacle map counts: a float64 point and a flag per slot and flight
+    m = s._replace(sp_memory=one // 25)
+    assert _sim.check_memory(m, 5) == 5 * (one + 25 * (one // 25))
+    with pytest.raises(ValueError, match="log buffers and obstacle maps"):
+        _sim.check_memory(m, 6)
 
 
 def test_memory_budget_is_half_the_physical_memory():

@@ -23,7 +23,7 @@ from ds_jax.fleet._sim import FlightSetup
 from ds_jax.fuzzy import load_fll
 
 PKG = pathlib.Path(fleet.__file__).resolve().parent / "learned"
-RUN = pathlib.Path(__file__).resolve().parents[2] / "sims" / "runs" / "fleet_blend_v4_h200"
+RUN = pathlib.Path(__file__).resolve().parents[2] / "sims" / "runs" / "fleet_map_v5_h100"
 LEARNED = fleet.learned_params()
 # a 2 s kinematic flight, omniscient sensing, 6 Pv vectors (compiles in seconds on a CPU)
 TINY = FlightSetup(mode="kinematic", dt=0.01, substeps=5, horizon_s=2.0, n_face=1,
@@ -128,3 +128,49 @@ def test_short_learned_flight_is_finite():
     assert not metrics["diverged"]
     assert np.isfinite(metrics["max_distance_deviation_all_m"])
     assert metrics["collisions"] == 0
+
+
+def test_variant_sp_memory_is_the_shipped_configs(tmp_path):
+    doc = json.loads((PKG / "config.json").read_text())
+    want = doc.get("FlightSetup", {}).get("sp_memory", 0)
+    assert study.variant_sp_memory("learned") == want == fleet.learned_sp_memory(PKG)
+    assert study.variant_sp_memory("tuned") == study.variant_sp_memory("design") == 0
+    assert study.batch_setup(True, False, "learned").sp_memory == want
+    assert study.batch_setup(True, False, "learned", sp_memory=0).sp_memory == 0
+    assert study.thesis_setup(want).sp_memory == want
+    with pytest.raises(ValueError, match="variant"):
+        study.variant_sp_memory("nope")
+    # an export carries it; one without the block (every export before it existed) is 0
+    p, c, f = LEARNED
+    fleet.export_learned(tmp_path / "a", p, c, f, sp_memory=512)
+    fleet.export_learned(tmp_path / "b", p, c, f)
+    assert fleet.learned_sp_memory(tmp_path / "a") == 512
+    assert fleet.learned_sp_memory(tmp_path / "b") == 0
+    assert "FlightSetup" not in json.loads((tmp_path / "b" / "config.json").read_text())
+    for bad in (-1, 1.5, True):
+        with pytest.raises(ValueError, match="sp_memory"):
+            fleet.export_learned(tmp_path / "c", p, c, f, sp_memory=bad)
+    doc = json.loads((tmp_path / "a" / "config.json").read_text())
+    doc["FlightSetup"]["sp_memory"] = "many"
+    (tmp_path / "a" / "config.json").write_text(json.dumps(doc))
+    with pytest.raises(ValueError, match="sp_memory"):
+        fleet.learned_sp_memory(tmp_path / "a")
+
+
+def test_cli_sp_memory_defaults_to_the_variants(capsys):
+    args = _parser().parse_args(["fly", "--out", "d", "--variant", "learned"])
+    assert _cli._setup(args).sp_memory == study.variant_sp_memory("learned")
+    args = _parser().parse_args(["fly", "--out", "d", "--variant", "learned",
+                                 "--sp-memory", "0"])
+    assert _cli._setup(args).sp_memory == 0
+    with pytest.raises(SystemExit):
+        _parser().parse_args(["fly", "--out", "d", "--sp-memory", "-3"])
+    assert "--sp-memory" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("field, value", [("sp_memory", -1), ("sp_memory", 2.0),
+                                          ("sp_map_reach", -1), ("sp_map_cell", 0.0),
+                                          ("sp_map_cell", float("nan"))])
+def test_bad_map_setup_is_a_value_error(field, value):
+    with pytest.raises(ValueError, match=f"setup.{field}"):
+        fleet.make_flight(TINY._replace(**{field: value}))

@@ -255,3 +255,67 @@ def test_bad_input(fly):
         fly.batch(key, P, C, c)
     with pytest.raises(TypeError, match="course"):
         fly(key, P, C, c.obstacles)
+
+
+def test_obstacle_map_matches_a_dictionary():
+    """The workers' obstacle map (``_map_write`` / ``_map_near``) against a Python dict
+    from cell to the last point written there: with a table much larger than the cells
+    used (no two cells share a slot) a lookup gives exactly the dict's points within the
+    reach, nearest first; with a tiny table, never a point from outside the reach or one
+    the dict does not hold (slots shared by two cells are told apart by the cell)."""
+    from ds_jax.fleet._sim import _map_near, _map_slot, _map_write
+
+    rng = np.random.default_rng(4)
+    size, reach, m = 0.25, 2, 6
+    for slots in (1 << 20, 7):
+        table, valid = jnp.zeros((slots, 3)), jnp.zeros((slots,), bool)
+        ref = {}
+        for _ in range(5):  # five scans of 40 rays, some missing
+            pts = rng.uniform(-1.5, 1.5, (40, 3))
+            hit = rng.random(40) < 0.8
+            table, valid = _map_write(table, valid, jnp.asarray(pts), jnp.asarray(hit), size)
+            for q, h in zip(pts, hit):
+                if h:
+                    ref[tuple(np.floor(q / size).astype(int))] = q
+        if slots > 1000:  # the premise: no two cells written share a slot
+            assert len(set(np.asarray(_map_slot(jnp.asarray(list(ref)), slots)).tolist())) \
+                == len(ref)
+        for pos in rng.uniform(-1, 1, (10, 3)):
+            got, ok = _map_near(table, valid, jnp.asarray(pos), m, size, reach)
+            got, ok = np.asarray(got)[np.asarray(ok)], np.asarray(ok)
+            c0 = np.floor(pos / size).astype(int)
+            near = [q for c, q in ref.items() if np.max(np.abs(np.array(c) - c0)) <= reach]
+            near.sort(key=lambda q: np.linalg.norm(q - pos))
+            if slots > 1000:
+                assert ok.sum() == min(m, len(near))
+                np.testing.assert_allclose(got, np.asarray(near[:m]).reshape(-1, 3), atol=1e-6)
+            else:
+                held = np.asarray(near).reshape(-1, 3)
+                for q in got:
+                    assert np.min(np.linalg.norm(held - q, axis=1)) < 1e-6
+
+
+def test_obstacle_map_lets_a_worker_slide_past_what_the_leader_no_longer_sees():
+    """A column in the right worker's lane (y = -1.5 m, the cruiser slot's offset), the
+    leader flying straight (no avoidance) along y = 0: the SR4000's 69° view loses the
+    column when the leader is 1.5 / tan(34.5°) = 2.2 m before it, while the worker 1.5 m
+    behind is still 3.7 m away. Without the map the worker's self-preservation has no point
+    to slide from and it flies into the column; with the map it slides and the column is
+    never touched. The leader's own flight (its control and self-preservation see the
+    current cloud either way) is the same to the bit."""
+    setup = FlightSetup(mode="kinematic", dt=0.01, substeps=5, horizon_s=14.0, n_face=2,
+                        capacity=CAP, sensor=fleet.SR4000._replace(n_h=44, n_v=36),
+                        n_points=16)
+    cfg = C._replace(switch_distance=jnp.asarray(0.0))
+    col = course(boxes=[((5.0, -1.5, 2.5), (0.2, 0.2, 2.5))], goal=(12.0, 0.0, 2.0))
+    runs = {m: cached_flight(setup._replace(sp_memory=m))(jax.random.key(0), P, cfg, col, F)
+            for m in (0, 4096)}
+    off, on = runs[0], runs[4096]
+    assert not np.any(np.asarray(off.log.sp_active))
+    assert float(np.min(np.asarray(off.log.clearance_obstacle)[:, 3])) < 0.0
+    assert int(off.metrics.collisions_obstacle) >= 1
+    spa = np.asarray(on.log.sp_active)
+    assert spa[:, 3].any() and not spa[:, :3].any()
+    assert int(on.metrics.collisions) == 0
+    assert float(np.min(np.asarray(on.log.clearance_obstacle)[:, 3])) > 0.1
+    np.testing.assert_array_equal(np.asarray(off.log.pos)[:, 0], np.asarray(on.log.pos)[:, 0])

@@ -46,9 +46,10 @@ class _NoFlying:
 
 
 def test_fleet_study_quick_and_cached(tmp_path, monkeypatch):
-    monkeypatch.setattr(study, "thesis_setup", lambda: TINY)
-    monkeypatch.setattr(study, "batch_setup", lambda quick, gpu, variant="design": TINY._replace(
-        log_positions=False))
+    monkeypatch.setattr(study, "thesis_setup",
+                        lambda sp_memory=0: TINY._replace(sp_memory=sp_memory))
+    monkeypatch.setattr(study, "batch_setup", lambda quick, gpu, variant="design", sp_memory=None:
+                        TINY._replace(log_positions=False))
     orig = study.batch
     monkeypatch.setattr(study, "batch", lambda folder, quick, variant="design", progress=True:
                         orig(folder, quick, variant, progress, n_courses=3, chunk=2))
@@ -160,8 +161,8 @@ def test_cli_sweep(tmp_path):
 def test_cli_batch_writes_summary_and_resumes(tmp_path, monkeypatch):
     """``fleet batch`` flies B courses in chunks, writes the records and a summary whose
     rates are recounted here from the records; a rerun takes every chunk from its cache."""
-    monkeypatch.setattr(study, "batch_setup", lambda quick, gpu, variant="design": TINY._replace(
-        log_positions=False))
+    monkeypatch.setattr(study, "batch_setup", lambda quick, gpu, variant="design", sp_memory=None:
+                        TINY._replace(log_positions=False))
     out = tmp_path / "b"
     argv = ["batch", "--out", str(out), "--courses", "3", "--chunk", "2", "--variant", "design"]
     assert _cli.main(argv) == 0
