@@ -24,9 +24,12 @@ both evaluated on the study's 1,024 MJX courses on an H100 with::
 
     python sims/fleet_learn.py --out DIR --stages evaluate --skip-starts   # export in DIR/mjx
 
-The shipped ``learned`` (``sims/runs/fleet_blend_v4_h200``) is the second with the leader's
-formation feedback chosen on validation courses by ``sims/fleet_blend.py``, which writes its
-choice to ``DIR/mjx`` for the same evaluate stage. The CPU checks of issue 19::
+The shipped ``learned`` (``sims/runs/fleet_map_v5_h100``) is the second with the leader's
+formation feedback, a smaller self-preservation cube and the workers' obstacle map
+(``FlightSetup.sp_memory``), chosen on validation courses by ``sims/fleet_blend.py``, which
+writes its choice to ``DIR/mjx`` for the same evaluate stage (the evaluate stage flies an
+export's own ``sp_memory``; the learning stages fly without the map). The CPU checks of
+issue 19::
 
     python sims/fleet_learn.py --out DIR --stages evaluate --eval-courses 32 --eval-seed 90210
 

@@ -65,9 +65,10 @@ the hits of one period that share a slot the last ray wins, so the result does n
 on the order of the writes); a worker's self-preservation then sees the ``n_points``
 points nearest to it among the cells within ``sp_map_reach`` cells of its own (a slot
 counts for a cell only if its point lies in that cell: another cell's point that
-overwrote it is not mistaken for this one). ``sp_map_reach · sp_map_cell`` should cover
+overwrote it is not mistaken for this one). ``sp_map_reach · sp_map_cell`` must cover
 ``cfg.cube_half + cfg.obstacle_radius``, the farthest a point can be and still meet the
-security cube. The leader's self-preservation (and its control, the safe-mode test and
+security cube (``fly`` and ``fly.batch`` refuse a configuration beyond it; the unchecked
+``fly.core`` of sweeps does not look). The leader's self-preservation (and its control, the safe-mode test and
 the deviation FIS) still sees the current cloud. A worker's self-preservation does the
 same work per period as without the map; the map adds the writes of every ray and
 ``(2 · reach + 1)³`` lookups per worker.
@@ -118,7 +119,7 @@ from ._config import (
     check_params,
     float_dtype,
 )
-from ._control import SWITCHES, DroneObs, nearest_obstacle
+from ._control import SWITCHES, DroneObs, _is_tracer, nearest_obstacle
 from ._formation import (
     ORDERS,
     distance_deviation,
@@ -914,6 +915,15 @@ def make_flight(setup: FlightSetup | None = None, low: LowLevelConfig | None = N
             raise ValueError(f"cfg: fleet size mismatch: cfg.vd_cruiser has {cfg.n_workers} "
                              f"workers, the flight has n_drones = {setup.n_drones} (1 leader + "
                              f"{setup.n_drones - 1} workers)")
+        reach = setup.sp_map_reach * setup.sp_map_cell
+        if setup.sp_memory and not _is_tracer(cfg.cube_half) \
+                and not _is_tracer(cfg.obstacle_radius) \
+                and float(cfg.cube_half + cfg.obstacle_radius) > reach + 1e-9:
+            raise ValueError(f"cfg.cube_half + cfg.obstacle_radius = "
+                             f"{float(cfg.cube_half + cfg.obstacle_radius):.3g} m: expected at "
+                             f"most the obstacle map's reach, setup.sp_map_reach × "
+                             f"setup.sp_map_cell = {reach:.3g} m (the workers' cubes would not "
+                             f"see every map point that meets them); raise sp_map_reach")
         fcfg = default_flight_config() if fcfg is None else check_flight_config(fcfg)
         low = low0 if low is None else check_low_level(low)
         return params, cfg, fcfg, low

@@ -174,3 +174,10 @@ def test_cli_sp_memory_defaults_to_the_variants(capsys):
 def test_bad_map_setup_is_a_value_error(field, value):
     with pytest.raises(ValueError, match=f"setup.{field}"):
         fleet.make_flight(TINY._replace(**{field: value}))
+
+
+def test_a_cube_beyond_the_maps_reach_is_a_value_error():
+    p, c, f = LEARNED
+    fly = fleet.make_flight(TINY._replace(sp_memory=64, sp_map_reach=1))  # 0.25 m of reach
+    with pytest.raises(ValueError, match="sp_map_reach"):
+        fly(jax.random.key(0), p, c, fleet.thesis_course(TINY.capacity), f)
