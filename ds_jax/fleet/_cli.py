@@ -5,8 +5,8 @@
     ds-jax fleet fly --course thesis|random --seed S --mode mjx|kinematic --out DIR
                      [--variant tuned|design|learned] [--horizon S (260)]
                      [--sensing sr4000|omniscient]
-                     [--rays NHxNV] [--points M] [--sp-memory M] [--n-face F] [--dt S]
-                     [--substeps K]
+                     [--rays NHxNV] [--points M] [--sp-memory S] [--sp-map-reach R]
+                     [--n-face F] [--dt S] [--substeps K]
     ds-jax fleet sweep --out DIR --axis NAME=V1,V2,... [--axis ...] [--courses B]
                        [--seed S] [--mode kinematic|mjx] [--horizon S] [...]
     ds-jax fleet batch --out DIR [--courses B (1024)] [--chunk K] [--seed S]
@@ -82,10 +82,12 @@ def _setup_args(p: argparse.ArgumentParser, mode_default: str, horizon: float,
     p.add_argument("--points", type=positive_int, default=32, metavar="M",
                    help="nearest cloud points given to the controllers (default: "
                         "%(default)s)")
-    p.add_argument("--sp-memory", type=nonneg_int, default=None, metavar="M",
-                   help="obstacle points remembered for self-preservation "
-                        "(FlightSetup.sp_memory; default: the variant's, "
-                        "fleet.study.variant_sp_memory)")
+    p.add_argument("--sp-memory", type=nonneg_int, default=None, metavar="S",
+                   help="slots of the workers' obstacle map (FlightSetup.sp_memory; 0: none, "
+                        "the thesis; default: the variant's, fleet.study.variant_sp_memory)")
+    p.add_argument("--sp-map-reach", type=positive_int, default=4, metavar="R",
+                   help="cells of 0.25 m each way a worker looks up in the map "
+                        "(default: %(default)s; the design's cube needs 5)")
     p.add_argument("--n-face", type=positive_int, default=8, metavar="F",
                    help="self-preservation vectors per cube-face side (6 F^2 vectors; "
                         "default: %(default)s)")
@@ -186,7 +188,7 @@ def _setup(args):
     return check_setup(FlightSetup(
         mode=args.mode, horizon_s=float(args.horizon), sensing=args.sensing,
         sensor=SR4000._replace(n_h=nh, n_v=nv), n_points=args.points, n_face=args.n_face,
-        sp_memory=sp_memory,
+        sp_memory=sp_memory, sp_map_reach=args.sp_map_reach,
         dt=float(args.dt), substeps=args.substeps,
         log_positions=getattr(args, "fleet_handler", None) is cmd_fly))
 

@@ -66,9 +66,11 @@ on the order of the writes); a worker's self-preservation then sees the ``n_poin
 points nearest to it among the cells within ``sp_map_reach`` cells of its own (a slot
 counts for a cell only if its point lies in that cell: another cell's point that
 overwrote it is not mistaken for this one). ``sp_map_reach · sp_map_cell`` must cover
-``cfg.cube_half + cfg.obstacle_radius``, the farthest a point can be and still meet the
-security cube (``fly`` and ``fly.batch`` refuse a configuration beyond it; the unchecked
-``fly.core`` of sweeps does not look). The leader's self-preservation (and its control, the safe-mode test and
+``√2 · cfg.cube_half + cfg.obstacle_radius``, the farthest along x or y a point can be and
+still meet the security cube (turned by the drone's yaw), so every such point is looked up
+(``fly`` and ``fly.batch`` refuse a configuration beyond it; the unchecked ``fly.core`` of
+sweeps does not look). The default, 4 cells of 0.25 m, covers the tuned and learned cubes
+(0.95 and 0.75 m), not the design's (1.16 m: reach 5). The leader's self-preservation (and its control, the safe-mode test and
 the deviation FIS) still sees the current cloud. A worker's self-preservation does the
 same work per period as without the map; the map adds the writes of every ray and
 ``(2 · reach + 1)³`` lookups per worker.
@@ -180,8 +182,8 @@ class FlightSetup(NamedTuple):
         sp_memory: slots S of the workers' obstacle map (module docstring; ours). 0
             (default) = the thesis: self-preservation sees the current cloud only.
         sp_map_cell: cell size of that map, m (0.25).
-        sp_map_reach: cells each way a worker looks up in the map (3: 7³ cells, 0.75 m at
-            0.25 m cells).
+        sp_map_reach: cells each way a worker looks up in the map (4: 9³ cells, 1 m at
+            0.25 m cells; module docstring).
         inference, switch, order, n_face: static options of ``fleet_commands_core``.
         floor: the model has the z = 0 ground plane.
         log_positions: keep the (S, N, 3) positions in the log (off for big batches).
@@ -202,7 +204,7 @@ class FlightSetup(NamedTuple):
     n_points: int = 32
     sp_memory: int = 0
     sp_map_cell: float = 0.25
-    sp_map_reach: int = 3
+    sp_map_reach: int = 4
     inference: str = "product"
     switch: str = "hard"
     order: str = "thesis"
@@ -917,13 +919,14 @@ def make_flight(setup: FlightSetup | None = None, low: LowLevelConfig | None = N
                              f"{setup.n_drones - 1} workers)")
         reach = setup.sp_map_reach * setup.sp_map_cell
         if setup.sp_memory and not _is_tracer(cfg.cube_half) \
-                and not _is_tracer(cfg.obstacle_radius) \
-                and float(cfg.cube_half + cfg.obstacle_radius) > reach + 1e-9:
-            raise ValueError(f"cfg.cube_half + cfg.obstacle_radius = "
-                             f"{float(cfg.cube_half + cfg.obstacle_radius):.3g} m: expected at "
-                             f"most the obstacle map's reach, setup.sp_map_reach × "
-                             f"setup.sp_map_cell = {reach:.3g} m (the workers' cubes would not "
-                             f"see every map point that meets them); raise sp_map_reach")
+                and not _is_tracer(cfg.obstacle_radius):
+            need = math.sqrt(2.0) * float(cfg.cube_half) + float(cfg.obstacle_radius)
+            if need > reach + 1e-9:
+                raise ValueError(
+                    f"√2·cfg.cube_half + cfg.obstacle_radius = {need:.3g} m: expected at most "
+                    f"the obstacle map's reach, setup.sp_map_reach × setup.sp_map_cell = "
+                    f"{reach:.3g} m (the workers' cubes would miss map points that meet "
+                    f"them); raise sp_map_reach to {math.ceil(need / setup.sp_map_cell - 1e-9)}")
         fcfg = default_flight_config() if fcfg is None else check_flight_config(fcfg)
         low = low0 if low is None else check_low_level(low)
         return params, cfg, fcfg, low

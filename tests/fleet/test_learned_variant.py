@@ -163,6 +163,9 @@ def test_cli_sp_memory_defaults_to_the_variants(capsys):
     args = _parser().parse_args(["fly", "--out", "d", "--variant", "learned",
                                  "--sp-memory", "0"])
     assert _cli._setup(args).sp_memory == 0
+    assert _cli._setup(args).sp_map_reach == 4
+    args = _parser().parse_args(["fly", "--out", "d", "--sp-memory", "64", "--sp-map-reach", "5"])
+    assert (_cli._setup(args).sp_memory, _cli._setup(args).sp_map_reach) == (64, 5)
     with pytest.raises(SystemExit):
         _parser().parse_args(["fly", "--out", "d", "--sp-memory", "-3"])
     assert "--sp-memory" in capsys.readouterr().err
@@ -178,6 +181,10 @@ def test_bad_map_setup_is_a_value_error(field, value):
 
 def test_a_cube_beyond_the_maps_reach_is_a_value_error():
     p, c, f = LEARNED
-    fly = fleet.make_flight(TINY._replace(sp_memory=64, sp_map_reach=1))  # 0.25 m of reach
-    with pytest.raises(ValueError, match="sp_map_reach"):
+    # √2 · 0.45 + 0.116 = 0.752 m: 3 cells of 0.25 m fall 2 mm short, 4 cover it
+    need = 2 ** 0.5 * float(c.cube_half) + float(c.obstacle_radius)
+    assert 0.75 < need <= 1.0
+    fly = fleet.make_flight(TINY._replace(sp_memory=64, sp_map_reach=3))
+    with pytest.raises(ValueError, match="raise sp_map_reach to 4"):
         fly(jax.random.key(0), p, c, fleet.thesis_course(TINY.capacity), f)
+    assert fleet.FlightSetup().sp_map_reach == 4

@@ -305,7 +305,7 @@ def test_obstacle_map_lets_a_worker_slide_past_what_the_leader_no_longer_sees():
     current cloud either way) is the same to the bit."""
     setup = FlightSetup(mode="kinematic", dt=0.01, substeps=5, horizon_s=14.0, n_face=2,
                         capacity=CAP, sensor=fleet.SR4000._replace(n_h=44, n_v=36),
-                        n_points=16)
+                        n_points=16, sp_map_reach=5)
     cfg = C._replace(switch_distance=jnp.asarray(0.0))
     col = course(boxes=[((5.0, -1.5, 2.5), (0.2, 0.2, 2.5))], goal=(12.0, 0.0, 2.0))
     runs = {m: cached_flight(setup._replace(sp_memory=m))(jax.random.key(0), P, cfg, col, F)
