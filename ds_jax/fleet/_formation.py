@@ -274,9 +274,9 @@ def _fleet_commands(params, cfg, fleet, goal, obstacles, mask, inference, switch
         m = jnp.concatenate([jnp.arange(n) != i, valid])
         return _self_preservation(params, cfg, drone, cmd, nb, radii, m, inference, n_face)
 
-    every = jax.vmap(sp, in_axes=(0, 0, 0, None, None))
     if sp_obstacles is None:
-        spinfo = every(jnp.arange(n), fleet, nominal, obstacles, mask)
+        spinfo = jax.vmap(sp, in_axes=(0, 0, 0, None, None))(jnp.arange(n), fleet, nominal,
+                                                              obstacles, mask)
     else:
         spl = sp(0, leader, nominal[0], obstacles, mask)
         spw = jax.vmap(sp)(jnp.arange(1, n), workers, nominal[1:], sp_obstacles, sp_mask)

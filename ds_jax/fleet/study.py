@@ -702,8 +702,9 @@ def fleet_study(outdir, quick: bool = False, progress: bool = True):
     learned = learned_params()
     s = {"setup": _setup_dict(thesis_setup()), "version": 3, "tuned": TUNED}
     sl = dict(s, learned=settings_digest(learned))  # a new shipped variant: fly again
-    if variant_sp_memory("learned"):
-        sl["sp_memory"] = variant_sp_memory("learned")
+    spm = variant_sp_memory("learned")
+    if spm:
+        sl["sp_memory"] = spm
     runs = {}
     for variant in VARIANTS:
         if progress:
